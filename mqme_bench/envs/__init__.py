@@ -1,0 +1,1 @@
+"""The SweepToTop environments: physics (``world``), bodies (``embodiments``), drawing (``render``), and the env (``sweep``)."""

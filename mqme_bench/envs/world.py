@@ -1,0 +1,153 @@
+"""The pymunk world of SweepToTop: arena walls, debris with ground friction, one robot.
+
+A ``World`` is built fresh for every episode (as the original does) and advanced one env
+step at a time: 8 Hz control, 10 sub-steps of 12.5 ms, 10 solver iterations. It knows
+nothing of rendering, observations or rewards; it only simulates and reports its
+``state()``, the vector of body poses from which everything else is derived.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Final
+
+import numpy as np
+import pymunk as pm
+from numpy.typing import NDArray
+
+from mqme_bench.envs import geometry as g
+from mqme_bench.envs.embodiments import Dynamics, Embodiment, Robot
+
+CONTROL_HZ: Final = 8
+SUBSTEPS: Final = 10
+SOLVER_ITERATIONS: Final = 10
+COLLISION_SLOP: Final = 0.01
+WALL_FRICTION: Final = 0.8
+DEBRIS_FRICTION: Final = 0.5
+STAR_GROUP_BASE: Final = 1000  # each star gets its own collision group, so only its own parts ignore each other
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Everything drawn at reset that stays fixed for an episode.
+
+    Attributes:
+        debris_xy: initial (x, y) of each debris, world units.
+        debris_shapes: type of each debris (see ``geometry.DEBRIS_SHAPES``).
+        debris_colors: colour name of each debris.
+        goal_color: colour name of the goal zone.
+        dynamics: the joint force limits in force this episode.
+    """
+
+    debris_xy: tuple[tuple[float, float], ...] = g.DEMO_DEBRIS_XY
+    debris_shapes: tuple[str, ...] = ("square",) * g.NUM_DEBRIS
+    debris_colors: tuple[str, ...] = ("red",) * g.NUM_DEBRIS
+    goal_color: str = "red"
+    dynamics: Dynamics = field(default_factory=Dynamics)
+
+
+class World:
+    """One episode's physics. ``step`` advances one env step (1/8 s)."""
+
+    def __init__(self, embodiment: Embodiment, scene: Scene):
+        self.embodiment = embodiment
+        self.scene = scene
+        space = pm.Space()
+        space.collision_slop = COLLISION_SLOP
+        space.iterations = SOLVER_ITERATIONS
+        self.space = space
+        self._add_walls()
+        self.debris = [self._add_debris(i, xy, shape) for i, (xy, shape) in enumerate(zip(scene.debris_xy, scene.debris_shapes))]
+        self.robot = Robot(embodiment, space, scene.dynamics, g.DEMO_ROBOT_POSE)
+        self._dt = 1.0 / CONTROL_HZ / SUBSTEPS
+
+    def _add_walls(self) -> None:
+        # Thick segments whose inner surfaces lie exactly on the arena bounds.
+        body = pm.Body(body_type=pm.Body.STATIC)
+        o = g.ARENA_HALF + g.WALL_RADIUS
+        corners = [(-o, o), (o, o), (o, -o), (-o, -o)]
+        segments = []
+        for a, b in zip(corners, corners[1:] + corners[:1]):
+            seg = pm.Segment(body, a, b, g.WALL_RADIUS)
+            seg.friction = WALL_FRICTION
+            segments.append(seg)
+        self.space.add(body, *segments)
+
+    def _add_debris(self, index: int, xy: tuple[float, float], shape: str) -> pm.Body:
+        geo = g.DEBRIS_GEOMETRY[shape]
+        dyn = self.scene.dynamics
+        if shape == "square":
+            body = pm.Body()  # pymunk derives mass and moment from the shape's mass
+            shapes: list[pm.Shape] = [pm.Poly(body, [tuple(v) for v in geo.parts[0]], radius=geo.bevel)]
+            shapes[0].mass = g.DEBRIS_MASS
+        elif shape == "circle":
+            body = pm.Body(g.DEBRIS_MASS, pm.moment_for_circle(g.DEBRIS_MASS, 0, geo.circle_radius))
+            shapes = [pm.Circle(body, geo.circle_radius)]
+        else:
+            hull = g.regular_polygon_vertices(5, g.STAR_OUTER) if shape == "star" else geo.parts[0]
+            body = pm.Body(g.DEBRIS_MASS, pm.moment_for_poly(g.DEBRIS_MASS, [tuple(v) for v in hull]))
+            shapes = [pm.Poly(body, [tuple(v) for v in part]) for part in geo.parts]
+            for s in shapes if shape == "star" else ():  # a star's convex parts must not collide with each other
+                s.filter = pm.ShapeFilter(group=STAR_GROUP_BASE + index)
+        body.position = xy
+        body.angle = 0.0
+        for s in shapes:
+            s.friction = DEBRIS_FRICTION
+        self.space.add(body, *shapes)
+        # "Ground friction": velocity-only joints to the static body damp sliding and spinning.
+        slide = pm.PivotJoint(self.space.static_body, body, (0, 0), (0, 0))
+        slide.max_bias = 0
+        slide.max_force = dyn.shape_trans_joint_max_force
+        spin = pm.GearJoint(self.space.static_body, body, 0.0, 1.0)
+        spin.max_bias = 0
+        spin.max_force = dyn.shape_rot_joint_max_force
+        self.space.add(slide, spin)
+        return body
+
+    def step(self, action: NDArray[np.float64]) -> None:
+        """Advance one env step under ``action`` (finite, shape ``(action_dim,)``)."""
+        robot, space, dt = self.robot, self.space, self._dt
+        robot.set_action(action)
+        for _ in range(SUBSTEPS):
+            robot.update()
+            space.step(dt)
+
+    def state(self) -> NDArray[np.float64]:
+        """The world state: ``(STATE_DIM,)`` float64 poses, laid out as in ``geometry``."""
+        out = np.zeros(g.STATE_DIM)
+        bodies = [self.robot.body, *self.debris]
+        for i, b in enumerate(bodies):
+            x, y = b.position
+            out[3 * i : 3 * i + 3] = (x, y, b.angle)
+        out[g.PUPIL_ANGLES] = (self.robot.eyes[0].angle, self.robot.eyes[1].angle)
+        for i, f in enumerate(self.robot.fingers):
+            x, y = f.position
+            out[g.finger_slice(i)] = (x, y, f.angle)
+        return out
+
+
+def state_observation(state: NDArray[np.float64], embodiment: Embodiment) -> NDArray[np.float32]:
+    """The original's state observation from a world state.
+
+    Layout (16, or 17 for the gripper): robot x, y; debris x, y (x3); cos, sin of the robot
+    angle; robot-to-debris distances / D_MAX (x3); |1 - y| of each debris / D_MAX (x3);
+    finger width in [0, 1] (gripper only).
+    """
+    rx, ry, ra = state[0], state[1], state[2]
+    debris = state[3:12].reshape(3, 3)
+    obs = [rx, ry]
+    for x, y, _ in debris:
+        obs += [x, y]
+    obs += [math.cos(ra), math.sin(ra)]
+    obs += [math.hypot(rx - x, ry - y) / g.D_MAX for x, y, _ in debris]
+    obs += [abs(g.GOAL_LINE_Y - y) / g.D_MAX for _, y, _ in debris]
+    if embodiment.is_gripper:
+        obs.append(finger_width(state))
+    return np.array(obs, dtype=np.float32)
+
+
+def finger_width(state: NDArray[np.float64]) -> float:
+    """The gripper's opening in [0, 1] from a world state: 1 = fully open, 0 = closed (the original's units)."""
+    diff = math.degrees(state[g.finger_slice(0)][2] - state[g.finger_slice(1)][2]) / 45
+    return min(max(diff, 0.0), 1.0)
