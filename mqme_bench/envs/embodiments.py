@@ -16,6 +16,10 @@ from typing import Final
 import numpy as np
 import pymunk as pm
 from numpy.typing import NDArray
+from pymunk._chipmunk_cffi import lib as cp
+
+# The 80 Hz servo loop talks to Chipmunk directly (pymunk 7's own cffi handle): the property
+# layer costs more than the physics here. Only plain getters and setters are used.
 
 from mqme_bench.envs import geometry as g
 
@@ -169,6 +173,10 @@ class Robot:
         self.target_speed = 0.0
         self.turn = 0.0
         self.finger_target = g.FINGER_OPEN_ANGLE
+        self._body, self._control = body._body, control._body
+        self._finger_handles = [
+            (side, f._body, m._constraint) for side, f, m in zip((-1, 1), self.fingers, self.finger_motors)
+        ]
 
     def _finger_side(self, finger: pm.Body) -> int:
         return -1 if finger is self.fingers[0] else 1
@@ -207,12 +215,11 @@ class Robot:
 
     def update(self) -> None:
         """Servo targets for one physics sub-step."""
-        body = self.body
-        angle = body.angle
-        self.control.angle = angle + self.turn
+        angle = cp.cpBodyGetAngle(self._body)
+        cp.cpBodySetAngle(self._control, angle + self.turn)
         v = self.target_speed
-        self.control.velocity = (-v * math.sin(angle), v * math.cos(angle))
-        for side, finger, motor in zip((-1, 1), self.fingers, self.finger_motors):
-            error = finger.angle - angle + side * self.finger_target
+        cp.cpBodySetVelocity(self._control, (-v * math.sin(angle), v * math.cos(angle)))
+        for side, finger, motor in self._finger_handles:
+            error = cp.cpBodyGetAngle(finger) - angle + side * self.finger_target
             rate = max(-1.0, min(1.0, error * 10))
-            motor.rate = rate if abs(rate) >= 1e-4 else 0.0
+            cp.cpSimpleMotorSetRate(motor, rate if abs(rate) >= 1e-4 else 0.0)

@@ -29,6 +29,7 @@ VIEWS: Final = ("allo", "ego")
 EGO_ROBOT_FROM_BOTTOM: Final = 0.15  # the ego camera puts the robot 15 % above the bottom edge
 OUTLINE_HALF_WIDTH: Final = 1.0  # px: outlines are 2 px wide at every resolution, as in the original
 PUPIL_OFFSET: Final = 0.07 * g.ROBOT_RADIUS
+SHIFT: Final = 0.5  # px; see _draw
 
 
 def _rgb(r: int, g_: int, b: int) -> tuple[float, float, float]:
@@ -276,12 +277,32 @@ def _draw(img, cam, poses, p_start, kind, frame, fill, line, half_width, circle,
                         nx, ny, off = -nx, -ny, -off
                     scratch[v, 2], scratch[v, 3], scratch[v, 4] = nx, ny, off
             x0, x1, y0, y1 = x0 - margin, x1 + margin, y0 - margin, y1 + margin
-        i0, i1 = max(int(math.floor(y0)), 0), min(int(math.ceil(y1)), height)
-        j0, j1 = max(int(math.floor(x0)), 0), min(int(math.ceil(x1)), width)
+        # Pixel (i, j) samples the point (j - SHIFT, i - SHIFT): where the original's rounded
+        # pygame fill lands (fitted to its frames), so index bounds are shifted by SHIFT too.
+        i0, i1 = max(int(math.floor(y0 + SHIFT)), 0), min(int(math.ceil(y1 + SHIFT)) + 1, height)
+        j0, j1 = max(int(math.floor(x0 + SHIFT)), 0), min(int(math.ceil(x1 + SHIFT)) + 1, width)
+        reach = hw + 0.5  # pixels with sd beyond this get no coverage
         for i in range(i0, i1):
-            qy = i + 0.5
-            for j in range(j0, j1):
-                qx = j + 0.5
+            qy = i - SHIFT
+            lo, hi = j0, j1
+            if kind[p] == 0:
+                # The row's span that can be covered: each part's edge constraints bound x.
+                lo, hi = j1, j0
+                for q in range(part_range[p, 0], part_range[p, 1]):
+                    xl, xr = -1e30, 1e30
+                    for v in range(vert_range[q, 0], vert_range[q, 1]):
+                        nx, rhs = scratch[v, 2], reach + scratch[v, 4] - scratch[v, 3] * qy
+                        if nx > 1e-9:
+                            xr = min(xr, rhs / nx)
+                        elif nx < -1e-9:
+                            xl = max(xl, rhs / nx)
+                        elif rhs < 0:
+                            xl, xr = 1e30, -1e30
+                    if xl <= xr:
+                        lo = min(lo, max(int(math.floor(xl + SHIFT)), j0))
+                        hi = max(hi, min(int(math.ceil(xr + SHIFT)) + 1, j1))
+            for j in range(lo, hi):
+                qx = j - SHIFT
                 if kind[p] == 1:
                     sd = math.sqrt((qx - cx) ** 2 + (qy - cy) ** 2) - rad
                 else:
@@ -306,7 +327,9 @@ def _render_one(state, out, background, ego, eyes, tables):  # pragma: no cover 
     poses = np.empty((N_FRAMES, 3))
     cam = np.empty((2, 3))
     scratch = np.empty((verts.shape[0], 5))
-    out[:] = background
+    flat_out, flat_bg = out.reshape(-1), background.reshape(-1)
+    for i in range(flat_out.shape[0]):  # an explicit loop: numba's 3-D slice copy is ~20x slower
+        flat_out[i] = flat_bg[i]
     _poses(state, eyes, poses)
     _camera(state, ego, out.shape[0], out.shape[1], cam)
     p_start = 0 if ego else N_STATIC

@@ -12,9 +12,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Final
 
+import numba
 import numpy as np
 import pymunk as pm
 from numpy.typing import NDArray
+from pymunk._chipmunk_cffi import lib as cp
 
 from mqme_bench.envs import geometry as g
 from mqme_bench.envs.embodiments import Dynamics, Embodiment, Robot
@@ -61,6 +63,9 @@ class World:
         self.debris = [self._add_debris(i, xy, shape) for i, (xy, shape) in enumerate(zip(scene.debris_xy, scene.debris_shapes))]
         self.robot = Robot(embodiment, space, scene.dynamics, g.DEMO_ROBOT_POSE)
         self._dt = 1.0 / CONTROL_HZ / SUBSTEPS
+        self._pose_bodies = [b._body for b in (self.robot.body, *self.debris)]
+        self._eye_bodies = [b._body for b in self.robot.eyes]
+        self._finger_bodies = [b._body for b in self.robot.fingers]
 
     def _add_walls(self) -> None:
         # Thick segments whose inner surfaces lie exactly on the arena bounds.
@@ -107,23 +112,28 @@ class World:
 
     def step(self, action: NDArray[np.float64]) -> None:
         """Advance one env step under ``action`` (finite, shape ``(action_dim,)``)."""
-        robot, space, dt = self.robot, self.space, self._dt
+        robot, dt = self.robot, self._dt
         robot.set_action(action)
+        # cpSpaceStep directly: pymunk's Space.step only adds bookkeeping for callbacks and
+        # deferred additions/removals, none of which this world uses.
+        space = self.space._space
         for _ in range(SUBSTEPS):
             robot.update()
-            space.step(dt)
+            cp.cpSpaceStep(space, dt)
 
     def state(self) -> NDArray[np.float64]:
         """The world state: ``(STATE_DIM,)`` float64 poses, laid out as in ``geometry``."""
+        values = []
+        for b in self._pose_bodies:
+            p = cp.cpBodyGetPosition(b)
+            values += (p.x, p.y, cp.cpBodyGetAngle(b))
+        for b in self._eye_bodies:
+            values.append(cp.cpBodyGetAngle(b))
+        for b in self._finger_bodies:
+            p = cp.cpBodyGetPosition(b)
+            values += (p.x, p.y, cp.cpBodyGetAngle(b))
         out = np.zeros(g.STATE_DIM)
-        bodies = [self.robot.body, *self.debris]
-        for i, b in enumerate(bodies):
-            x, y = b.position
-            out[3 * i : 3 * i + 3] = (x, y, b.angle)
-        out[g.PUPIL_ANGLES] = (self.robot.eyes[0].angle, self.robot.eyes[1].angle)
-        for i, f in enumerate(self.robot.fingers):
-            x, y = f.position
-            out[g.finger_slice(i)] = (x, y, f.angle)
+        out[: len(values)] = values
         return out
 
 
@@ -131,23 +141,30 @@ def state_observation(state: NDArray[np.float64], embodiment: Embodiment) -> NDA
     """The original's state observation from a world state.
 
     Layout (16, or 17 for the gripper): robot x, y; debris x, y (x3); cos, sin of the robot
-    angle; robot-to-debris distances / D_MAX (x3); |1 - y| of each debris / D_MAX (x3);
-    finger width in [0, 1] (gripper only).
+    angle; robot-to-debris distances / D_MAX (x3); ``abs(1 - y)`` of each debris / D_MAX (x3);
+    finger width in [0, 1] (gripper only, 1 = open).
     """
+    out = np.empty(embodiment.state_dim, np.float32)
+    _observe(state, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _observe(state, out):  # pragma: no cover - compiled
     rx, ry, ra = state[0], state[1], state[2]
-    debris = state[3:12].reshape(3, 3)
-    obs = [rx, ry]
-    for x, y, _ in debris:
-        obs += [x, y]
-    obs += [math.cos(ra), math.sin(ra)]
-    obs += [math.hypot(rx - x, ry - y) / g.D_MAX for x, y, _ in debris]
-    obs += [abs(g.GOAL_LINE_Y - y) / g.D_MAX for _, y, _ in debris]
-    if embodiment.is_gripper:
-        obs.append(finger_width(state))
-    return np.array(obs, dtype=np.float32)
+    out[0], out[1] = rx, ry
+    for i in range(g.NUM_DEBRIS):
+        x, y = state[3 + 3 * i], state[4 + 3 * i]
+        out[2 + 2 * i], out[3 + 2 * i] = x, y
+        out[10 + i] = math.sqrt((rx - x) ** 2 + (ry - y) ** 2) / g.D_MAX
+        out[13 + i] = abs(g.GOAL_LINE_Y - y) / g.D_MAX
+    out[8], out[9] = math.cos(ra), math.sin(ra)
+    if out.shape[0] > 16:
+        out[16] = finger_width(state)
 
 
+@numba.njit(cache=True, nogil=True)
 def finger_width(state: NDArray[np.float64]) -> float:
     """The gripper's opening in [0, 1] from a world state: 1 = fully open, 0 = closed (the original's units)."""
-    diff = math.degrees(state[g.finger_slice(0)][2] - state[g.finger_slice(1)][2]) / 45
+    diff = math.degrees(state[16] - state[19]) / 45  # left finger angle minus right finger angle
     return min(max(diff, 0.0), 1.0)

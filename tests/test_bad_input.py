@@ -1,0 +1,75 @@
+"""Bad input fails loudly with a message naming the valid choices, and never corrupts the simulation."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import mqme_bench
+
+
+def test_unknown_env_id_is_rejected():
+    with pytest.raises(gym.error.Error):
+        gym.make("MQME-Sweep-Disk-v0")
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "names"),
+    [
+        ({"obs_type": "rgb"}, "state"),
+        ({"layout": "grid"}, "demo"),
+        ({"view": "top"}, "ego"),
+        ({"colour": "red"}, "obs_type"),
+        ({"render_size": 0}, "size"),
+        ({"render_mode": "ansi"}, "rgb_array"),
+    ],
+)
+def test_bad_kwargs_raise_value_error_naming_the_choices(kwargs, names):
+    with pytest.raises(ValueError, match=names):
+        gym.make("MQME-Sweep-MediumStick-v0", **kwargs)
+
+
+def test_unknown_embodiment_names_the_four():
+    with pytest.raises(ValueError, match="gripper.*longstick.*mediumstick.*shortstick"):
+        mqme_bench.get_embodiment("disk")
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_actions_raise_and_leave_the_episode_intact(bad):
+    env = gym.make("MQME-Sweep-MediumStick-v0")
+    env.reset(seed=0)
+    before = env.unwrapped._world.state()
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([bad, 0.0]))
+    np.testing.assert_array_equal(env.unwrapped._world.state(), before)
+    env.step(np.zeros(2))  # the episode goes on
+
+
+def test_wrong_action_shape_is_rejected():
+    env = gym.make("MQME-Sweep-Gripper-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        env.step(np.zeros(2))
+
+
+def test_out_of_range_actions_are_clipped_like_the_original():
+    env = gym.make("MQME-Sweep-Gripper-v0", layout="demo")
+    env.reset(seed=0)
+    big = env.step(np.array([5.0, 0.0, 9.0]))[4]["world_state"]
+    env.reset(seed=0)
+    saturated = env.step(np.array([0.8, 0.0, np.pi / 8]))[4]["world_state"]
+    np.testing.assert_array_equal(big, saturated)
+
+
+def test_step_before_reset_is_an_error():
+    env = gym.make("MQME-Sweep-MediumStick-v0").unwrapped
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(2))
+
+
+def test_render_rejects_malformed_world_states():
+    with pytest.raises(ValueError, match="shape"):
+        mqme_bench.render_states(np.zeros((4, 7)))
+    with pytest.raises(ValueError, match="NaN"):
+        mqme_bench.render_states(np.full((1, mqme_bench.STATE_DIM), np.nan))
