@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -26,12 +28,12 @@ def test_unknown_env_id_is_rejected():
     ],
 )
 def test_bad_kwargs_raise_value_error_naming_the_choices(kwargs, names):
-    with pytest.raises(ValueError, match=names):
+    with pytest.raises(ValueError, match=re.escape(names)):
         gym.make("MQME-Sweep-MediumStick-v0", **kwargs)
 
 
 def test_unknown_embodiment_names_the_four():
-    with pytest.raises(ValueError, match="gripper.*longstick.*mediumstick.*shortstick"):
+    with pytest.raises(ValueError, match=r"gripper.*longstick.*mediumstick.*shortstick"):
         mqme_bench.get_embodiment("disk")
 
 

@@ -10,11 +10,12 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import rollout
 from gymnasium.utils.env_checker import check_env
 
 import mqme_bench
-from conftest import rollout
 from mqme_bench.envs.sweep import OBS_TYPES
+
 
 def test_four_envs_are_registered_with_string_entry_points():
     assert mqme_bench.ENV_IDS == (

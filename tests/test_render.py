@@ -6,9 +6,9 @@ import gymnasium as gym
 import imageio.v3 as iio
 import numpy as np
 import pytest
+from conftest import DATA
 
 import mqme_bench
-from conftest import DATA
 from mqme_bench.envs.render import BACKGROUND, SceneStyle, get_renderer, to_bytes
 
 FRAMES = DATA / "xmagical-frames"
@@ -90,7 +90,9 @@ def test_ego_view_looks_like_the_originals(embodiment):
 
 
 def test_colours_are_the_originals():
-    frame = get_renderer(SceneStyle(), 384).render(gym.make("MQME-Sweep-MediumStick-v0").reset(seed=0)[1]["world_state"])
+    frame = get_renderer(SceneStyle(), 384).render(
+        gym.make("MQME-Sweep-MediumStick-v0").reset(seed=0)[1]["world_state"]
+    )
     colours = {tuple(c) for c in frame.reshape(-1, 3)}
     for rgb in [(255, 255, 255), (250, 190, 209), (245, 129, 165), (162, 163, 175), to_bytes(BACKGROUND)]:
         assert rgb in colours

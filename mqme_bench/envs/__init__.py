@@ -1,1 +1,1 @@
-"""The SweepToTop environments: physics (``world``), bodies (``embodiments``), drawing (``render``), and the env (``sweep``)."""
+"""SweepToTop: physics (``world``), bodies (``embodiments``), drawing (``render``), the env (``sweep``)."""

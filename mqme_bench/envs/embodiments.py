@@ -20,7 +20,6 @@ from pymunk._chipmunk_cffi import lib as cp
 
 # The 80 Hz servo loop talks to Chipmunk directly (pymunk 7's own cffi handle): the property
 # layer costs more than the physics here. Only plain getters and setters are used.
-
 from mqme_bench.envs import geometry as g
 
 SPEED_LIMIT: Final = 4.0 * g.ROBOT_RADIUS  # units/s; |a[0]| beyond this saturates

@@ -117,9 +117,7 @@ STAR_INNER: Final = 0.5 * STAR_OUTER
 STAR_INSET: Final = 0.015  # the star's lighter inner body is drawn inset by this much
 
 DEBRIS_GEOMETRY: Final[dict[str, DebrisGeometry]] = {
-    "square": DebrisGeometry(
-        "square", (rect_vertices(SQUARE_SIDE, SQUARE_SIDE),), bevel=0.01 * SQUARE_SIDE
-    ),
+    "square": DebrisGeometry("square", (rect_vertices(SQUARE_SIDE, SQUARE_SIDE),), bevel=0.01 * SQUARE_SIDE),
     "pentagon": DebrisGeometry("pentagon", (regular_polygon_vertices(5, _pentagon_circumradius()),)),
     "star": DebrisGeometry("star", tuple(star_convex_parts(STAR_OUTER, STAR_INNER))),
     "circle": DebrisGeometry("circle", (), circle_radius=SHAPE_SIZE),

@@ -235,7 +235,9 @@ def _camera(state, ego, height, width, cam):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _draw(img, cam, poses, p_start, kind, frame, fill, line, half_width, circle, part_range, vert_range, verts, scratch):  # pragma: no cover - compiled
+def _draw(
+    img, cam, poses, p_start, kind, frame, fill, line, half_width, circle, part_range, vert_range, verts, scratch
+):  # pragma: no cover - compiled
     height, width = img.shape[0], img.shape[1]
     scale = math.sqrt(abs(cam[0, 0] * cam[1, 1] - cam[0, 1] * cam[1, 0]))
     for p in range(p_start, kind.shape[0]):
@@ -349,7 +351,22 @@ def _render_background(out, tables):  # pragma: no cover - compiled
     cam = np.empty((2, 3))
     scratch = np.empty((verts.shape[0], 5))
     _camera(poses[0], False, out.shape[0], out.shape[1], cam)
-    _draw(out, cam, poses, 0, kind[:N_STATIC], frame, fill, line, half_width, circle, part_range, vert_range, verts, scratch)
+    _draw(
+        out,
+        cam,
+        poses,
+        0,
+        kind[:N_STATIC],
+        frame,
+        fill,
+        line,
+        half_width,
+        circle,
+        part_range,
+        vert_range,
+        verts,
+        scratch,
+    )
 
 
 def _parse_size(size: int | tuple[int, int]) -> tuple[int, int]:

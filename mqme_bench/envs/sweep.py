@@ -177,7 +177,9 @@ class SweepEnv(gym.Env):
         super().reset(seed=seed)
         scene = self._sample_scene()
         self._world = World(self.embodiment, scene)
-        self._style = SceneStyle(self.embodiment.name, scene.debris_shapes, scene.debris_colors, scene.goal_color, self.view)
+        self._style = SceneStyle(
+            self.embodiment.name, scene.debris_shapes, scene.debris_colors, scene.goal_color, self.view
+        )
         self._state = self._world.state()
         return self._observation(), self._info(self._count_in_goal())
 
@@ -214,7 +216,7 @@ class SweepEnv(gym.Env):
         return {
             "blocks_in_goal": blocks,
             "success": blocks == g.NUM_DEBRIS,
-            "world_state": self._state,
+            "world_state": self._state.copy(),
         }
 
     @property

@@ -60,7 +60,9 @@ class World:
         space.iterations = SOLVER_ITERATIONS
         self.space = space
         self._add_walls()
-        self.debris = [self._add_debris(i, xy, shape) for i, (xy, shape) in enumerate(zip(scene.debris_xy, scene.debris_shapes))]
+        self.debris = [
+            self._add_debris(i, xy, shape) for i, (xy, shape) in enumerate(zip(scene.debris_xy, scene.debris_shapes))
+        ]
         self.robot = Robot(embodiment, space, scene.dynamics, g.DEMO_ROBOT_POSE)
         self._dt = 1.0 / CONTROL_HZ / SUBSTEPS
         self._pose_bodies = [b._body for b in (self.robot.body, *self.debris)]

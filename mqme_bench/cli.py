@@ -1,0 +1,95 @@
+"""The ``mqme-bench`` command line: list the environments, record a rollout video."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import gymnasium as gym
+import imageio.v3 as iio
+import numpy as np
+from tqdm import tqdm
+
+import mqme_bench
+from mqme_bench.envs.sweep import LAYOUTS
+
+POLICIES = ("random", "forward")
+
+
+def _policy_action(policy: str, env: gym.Env, rng: np.random.Generator) -> np.ndarray:
+    dim = env.action_space.shape[0]
+    if policy == "forward":  # full speed straight ahead: pushes whatever lies in front into the goal
+        return np.array([1.0] + [0.0] * (dim - 1), np.float32)
+    return rng.uniform(-1.0, 1.0, dim).astype(np.float32)
+
+
+def render_rollout(args: argparse.Namespace) -> int:
+    """Play one episode, write its frames as a video, print the return."""
+    out = Path(args.out)
+    if out.suffix.lower() not in (".mp4", ".gif"):
+        raise SystemExit(f"--out must end in .mp4 or .gif, got {out.name!r}")
+    env = gym.make(args.env_id, render_size=args.size, layout=args.layout, view=args.view)
+    rng = np.random.default_rng(args.seed)
+    _, info = env.reset(seed=args.seed)
+    frames = [env.render()]
+    episode_return, truncated, terminated = 0.0, False, False
+    with tqdm(total=env.spec.max_episode_steps, desc=f"{args.env_id} ({args.policy})", unit="step") as bar:
+        while not (terminated or truncated):
+            _, reward, terminated, truncated, info = env.step(_policy_action(args.policy, env.unwrapped, rng))
+            episode_return += float(reward)
+            frames.append(env.render())
+            bar.update()
+            bar.set_postfix(blocks_in_goal=info["blocks_in_goal"])
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # Write beside the target, then rename: an interrupted run never leaves a half-written video.
+    fd, tmp = tempfile.mkstemp(suffix=out.suffix, dir=out.parent)
+    os.close(fd)
+    try:
+        fps = env.metadata["render_fps"]
+        if out.suffix.lower() == ".gif":
+            iio.imwrite(tmp, np.stack(frames), duration=1000 / fps, loop=0)
+        else:
+            iio.imwrite(tmp, np.stack(frames), fps=fps, codec="libx264", macro_block_size=1)
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    print(
+        f"return {episode_return:.3f} over {len(frames) - 1} steps; blocks in goal at the end: "
+        f"{info['blocks_in_goal']}/3; video: {out}"
+    )
+    return 0
+
+
+def list_envs(_: argparse.Namespace) -> int:
+    for emb in mqme_bench.EMBODIMENTS.values():
+        print(f"{emb.env_id:28s} action dim {emb.action_dim}  state dim {emb.state_dim}  {emb.max_episode_steps} steps")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mqme-bench", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("envs", help="list the registered environments").set_defaults(func=list_envs)
+    render = sub.add_parser("render", help="record one rollout to an .mp4 or .gif and print its return")
+    render.add_argument("env_id", choices=mqme_bench.ENV_IDS)
+    render.add_argument("--out", default="rollout.gif", help="video path (.mp4 or .gif)")
+    render.add_argument("--policy", choices=POLICIES, default="random")
+    render.add_argument("--seed", type=int, default=0)
+    render.add_argument("--size", type=int, default=384, help="frame size in pixels")
+    render.add_argument("--layout", choices=LAYOUTS, default="random")
+    render.add_argument("--view", choices=("allo", "ego"), default="allo")
+    render.set_defaults(func=render_rollout)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
