@@ -36,10 +36,12 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
 import mqme_bench
+from mqme_bench.envs.render import get_renderer
 
 REPO = Path(__file__).resolve().parents[1]
 DRIVER = REPO / "benchmarks" / "original_driver.py"
@@ -125,8 +127,8 @@ def collect_world_states(emb: str, n: int, seed: int) -> NDArray[np.float64]:
     return np.stack(states)
 
 
-def batched_render_fps(emb: str, n: int, repeats: int, seed: int) -> float:
-    """Frames per second of ``mqme_bench.render_states`` at 112 x 112 on n rollout states."""
+def batched_render_fps(emb: str, n: int, repeats: int, seed: int) -> tuple[float, float]:
+    """Frames/s of batched rendering at 112 x 112 on n rollout states: fresh output, reused buffer."""
     states = collect_world_states(emb, n, seed)
     frames = mqme_bench.render_states(states, embodiment=emb.lower(), size=112)  # warm-up / JIT
     if frames.shape != (n, 112, 112, 3) or frames.dtype != np.uint8:
@@ -134,19 +136,24 @@ def batched_render_fps(emb: str, n: int, repeats: int, seed: int) -> float:
     t0 = time.perf_counter()
     for _ in range(repeats):
         mqme_bench.render_states(states, embodiment=emb.lower(), size=112)
-    return n * repeats / (time.perf_counter() - t0)
+    fresh = n * repeats / (time.perf_counter() - t0)
+    renderer = get_renderer(mqme_bench.SceneStyle(embodiment=emb.lower()), 112)
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        renderer.render_batch(states, out=frames)
+    return fresh, n * repeats / (time.perf_counter() - t0)
 
 
 def markdown_table(rows: list[dict[str, Any]]) -> str:
     head = (
         "| embodiment | original State@384 | original Pixels@112 | port state | port pixels@112 "
-        "| port/orig state | port/orig pixels | port batched render@112 (frames/s) |\n"
+        "| port/orig state | port/orig pixels | batched render@112, frames/s (new array / reused buffer) |\n"
         "|---|---:|---:|---:|---:|---:|---:|---:|\n"
     )
     body = "".join(
         f"| {r['embodiment']} | {r['original_state_384']:,.0f} | {r['original_pixels_112']:,.0f} "
         f"| {r['port_state']:,.0f} | {r['port_pixels_112']:,.0f} | {r['ratio_state']:.1f}x "
-        f"| {r['ratio_pixels']:.1f}x | {r['batched_render_fps']:,.0f} |\n"
+        f"| {r['ratio_pixels']:.1f}x | {r['batched_render_fps']:,.0f} / {r['batched_render_fps_reused']:,.0f} |\n"
         for r in rows
     )
     return head + body
@@ -175,7 +182,7 @@ def main() -> None:
         print(f"[{port_name}] port state / pixels@112 / batched render ...", flush=True)
         port_state = port_speed(port_name, "state", steps, warmup, args.seed)
         port_pixels = port_speed(port_name, "pixels", steps, warmup, args.seed)
-        fps = batched_render_fps(port_name, n_render, repeats, args.seed)
+        fps, fps_reused = batched_render_fps(port_name, n_render, repeats, args.seed)
         rows.append(
             {
                 "embodiment": port_name,
@@ -186,13 +193,15 @@ def main() -> None:
                 "ratio_state": port_state / orig_state,
                 "ratio_pixels": port_pixels / orig_pixels,
                 "batched_render_fps": fps,
+                "batched_render_fps_reused": fps_reused,
             }
         )
 
     print()
     print(
         f"Env steps/s ({steps} timed steps after {warmup} warm-up, random actions, seed {args.seed}); "
-        f"batched render: N={n_render}, {repeats} timed call(s) after one warm-up call."
+        f"batched render: N={n_render}, {repeats} timed call(s) after one warm-up call, "
+        f"{numba.get_num_threads()} numba threads."
     )
     print()
     print(markdown_table(rows))

@@ -5,7 +5,6 @@ Run with the project venv from the repository root::
     .venv/bin/python benchmarks/fidelity.py                    # 5 random + scripted sequences per embodiment
     .venv/bin/python benchmarks/fidelity.py --seeds 2          # fewer random sequences
     .venv/bin/python benchmarks/fidelity.py --json fid.json    # also write per-step error curves
-    .venv/bin/python benchmarks/fidelity.py --unlimited-eye-springs  # diagnostic, see below
 
 Both envs start from the Demo layout (robot at (0, -0.6), debris at (-0.5, 0), (0, 0),
 (0.5, 0)) and receive IDENTICAL open-loop action sequences for a full episode (100 steps,
@@ -24,11 +23,6 @@ Sequences per embodiment:
 Errors per step: robot position ``|dxy|`` (Euclidean), robot heading ``|dtheta|``, and the
 largest debris position ``|dxy|`` over the three blocks. Rewards are compared as blocks in
 goal (reward x 3).
-
-``--unlimited-eye-springs`` sets ``max_force = inf`` on the port's googly-eye
-DampedRotarySprings at runtime (the package is not modified). pymunk 5.6 ignores
-``max_force`` on springs while pymunk 7 clamps the spring torque to it; with the patch the
-free-motion robot trajectories match the original to round-off, which isolates the rest.
 """
 
 from __future__ import annotations
@@ -44,7 +38,6 @@ from typing import Any
 
 import gymnasium
 import numpy as np
-import pymunk
 from numpy.typing import NDArray
 
 import mqme_bench  # noqa: F401  (registers the envs)
@@ -109,26 +102,9 @@ def original_rollout(emb: str, actions: NDArray[np.float64]) -> tuple[NDArray[np
     return np.asarray(out["states"], dtype=np.float64), blocks
 
 
-def unlimit_eye_springs(env: gymnasium.Env) -> None:
-    """Diagnostic only: give the port's eye springs pymunk 5.6's effective behaviour.
-
-    pymunk 5.6 (Chipmunk 7.0) ignores ``max_force`` on a DampedRotarySpring; pymunk 7 clamps
-    the spring torque to it. Setting it to infinity on the live space reproduces the old
-    behaviour without touching the package.
-    """
-    space = env.unwrapped._world.space  # type: ignore[attr-defined]
-    for c in space.constraints:
-        if isinstance(c, pymunk.DampedRotarySpring):
-            c.max_force = math.inf
-
-
-def port_rollout(
-    emb: str, actions: NDArray[np.float64], patch_eyes: bool = False
-) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+def port_rollout(emb: str, actions: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     env = gymnasium.make(f"MQME-Sweep-{emb}-v0", layout="demo", obs_type="state")
     _, info = env.reset(seed=0)
-    if patch_eyes:
-        unlimit_eye_springs(env)
     states = [np.array(info["world_state"], dtype=np.float64)]
     blocks: list[int] = []
     for t, a in enumerate(actions):
@@ -146,11 +122,9 @@ def _angle_diff(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.fl
     return np.abs((a - b + math.pi) % (2 * math.pi) - math.pi)
 
 
-def compare(
-    emb: str, name: str, actions: NDArray[np.float64], is_gripper: bool, patch_eyes: bool = False
-) -> Comparison:
+def compare(emb: str, name: str, actions: NDArray[np.float64], is_gripper: bool) -> Comparison:
     so, bo = original_rollout(emb_original(emb), actions)
-    sp, bp = port_rollout(emb, actions, patch_eyes)
+    sp, bp = port_rollout(emb, actions)
     if so.shape != sp.shape:
         raise RuntimeError(f"{emb}/{name}: state shapes differ, original {so.shape} vs port {sp.shape}")
     robot_pos = np.hypot(*(so[:, 0:2] - sp[:, 0:2]).T)
@@ -247,11 +221,6 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5, help="random action sequences per embodiment")
     parser.add_argument("--quick", action="store_true", help="smoke run: 1 random sequence per embodiment")
     parser.add_argument("--json", type=Path, default=None, help="write per-step error curves to this JSON file")
-    parser.add_argument(
-        "--unlimited-eye-springs",
-        action="store_true",
-        help="diagnostic: set max_force=inf on the port's eye springs at runtime (pymunk 5.6 ignores it)",
-    )
     args = parser.parse_args()
     seeds = 1 if args.quick else args.seeds
 
@@ -259,7 +228,7 @@ def main() -> None:
     for emb, _, dim, length in EMBODIMENTS:
         for name, actions in action_sequences(dim, length, seeds).items():
             print(f"[{emb}] {name} ...", flush=True)
-            results.append(compare(emb, name, actions, is_gripper=dim == 3, patch_eyes=args.unlimited_eye_springs))
+            results.append(compare(emb, name, actions, is_gripper=dim == 3))
 
     print()
     print(
@@ -273,7 +242,6 @@ def main() -> None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         payload: dict[str, Any] = {
             "report_steps": REPORT_STEPS,
-            "unlimited_eye_springs": args.unlimited_eye_springs,
             "results": [asdict(r) for r in results],
         }
         args.json.write_text(json.dumps(payload, indent=2))

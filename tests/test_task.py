@@ -125,3 +125,12 @@ def test_embodiment_facts():
     assert lengths == {"gripper": 100, "shortstick": 100, "mediumstick": 100, "longstick": 50}
     widths = {e.name: round(e.stick_width, 6) for e in mqme_bench.EMBODIMENTS.values()}
     assert widths == {"gripper": 0.0, "shortstick": 0.3, "mediumstick": 0.6, "longstick": 1.6}
+
+
+def test_first_turning_step_matches_the_original_to_round_off():
+    # Measured on X-MAGICAL 0.0.4 (pymunk 5.6): its eye springs drag on the robot's turn.
+    env = gym.make("MQME-Sweep-MediumStick-v0", layout="demo")
+    env.reset(seed=0)
+    state = env.step(np.array([0.0, 1.0]))[4]["world_state"]
+    assert state[2] == pytest.approx(0.19917409170645486, abs=1e-12)
+    assert state[g.PUPIL_ANGLES][0] == pytest.approx(0.025496289268167723, abs=1e-12)

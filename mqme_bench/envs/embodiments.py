@@ -132,8 +132,10 @@ class Robot:
             eye = pm.Body(g.ROBOT_MASS / 10, pm.moment_for_circle(g.ROBOT_MASS / 10, 0, g.ROBOT_RADIUS))
             eye.angle = angle
             spring = pm.DampedRotarySpring(body, eye, 0, 0.1, 3e-3)
+            # The original sets max_bias 3 and max_force 0.001, but pymunk 5.6 never applies a
+            # spring's max_force while pymunk 7 clamps the torque to it. Leaving it unset keeps
+            # the original's dynamics: its eyes drag on the robot's turns (measured, see README).
             spring.max_bias = 3.0
-            spring.max_force = 0.001
             space.add(eye, spring)
             self.eyes.append(eye)
 

@@ -318,6 +318,10 @@ def _draw(
                 if total <= 0.0:
                     continue
                 inner = min(max(0.5 - (sd + hw), 0.0), 1.0)
+                if inner >= 1.0:  # fully inside: most pixels, no blending needed
+                    for k in range(3):
+                        img[i, j, k] = np.uint8(fill[p, k])
+                    continue
                 for k in range(3):
                     val = img[i, j, k] * (1.0 - total) + line[p, k] * (total - inner) + fill[p, k] * inner
                     img[i, j, k] = np.uint8(min(int(val + 0.5), 255))
@@ -400,10 +404,18 @@ class Renderer:
         _render_one(_as_states(state)[0], out, self._background, self._ego, self._eyes, self._tables)
         return out
 
-    def render_batch(self, states: NDArray[np.floating]) -> NDArray[np.uint8]:
-        """Frames ``(N, H, W, 3)`` uint8 from world states ``(N, STATE_DIM)``, in parallel over N."""
+    def render_batch(self, states: NDArray[np.floating], out: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
+        """Frames ``(N, H, W, 3)`` uint8 from world states ``(N, STATE_DIM)``, in parallel over N.
+
+        Pass a C-contiguous ``out`` of that shape to reuse a buffer: for large batches, touching
+        fresh memory costs about as much as drawing.
+        """
         states = _as_states(states)
-        out = np.empty((states.shape[0], self.height, self.width, 3), np.uint8)
+        shape = (states.shape[0], self.height, self.width, 3)
+        if out is None:
+            out = np.empty(shape, np.uint8)
+        elif out.shape != shape or out.dtype != np.uint8 or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous uint8 array of shape {shape}")
         _render_many(states, out, self._background, self._ego, self._eyes, self._tables)
         return out
 
