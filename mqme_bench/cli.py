@@ -1,4 +1,4 @@
-"""The ``mqme-bench`` command line: list the environments, record a rollout video."""
+"""The ``mqme-bench`` command line: environments, rollout videos, datasets."""
 
 from __future__ import annotations
 
@@ -70,6 +70,45 @@ def list_envs(_: argparse.Namespace) -> int:
     return 0
 
 
+def _dataset_build(args: argparse.Namespace) -> int:
+    from mqme_bench.data.build import build, record_manifest
+
+    folder = build(args.dataset_id, force=args.force, check=not args.record_manifest)
+    if args.record_manifest:
+        print(f"recorded the manifest in {record_manifest(args.dataset_id, folder)}")
+    print(f"{args.dataset_id} is built at {folder}")
+    return 0
+
+
+def _dataset_verify(args: argparse.Namespace) -> int:
+    from mqme_bench.data import verify
+
+    card = verify(args.dataset_id)
+    print(f"{args.dataset_id}: all {len(card.manifest)} files match the manifest")
+    return 0
+
+
+def _dataset_info(args: argparse.Namespace) -> int:
+    from mqme_bench.data import data_root, get_card, load
+    from mqme_bench.data.build import build
+
+    card = get_card(args.dataset_id)
+    if not (data_root() / card.id).exists():
+        print(f"{card.id} is not built yet under {data_root()}; building it now (deterministic)")
+        build(card.id)
+    counts = load(card.id, split=None).counts()
+    levels = sorted({lv for lv_counts in card.per_level.values() for lv in lv_counts})
+    print(f"{card.id}: {card.description}\n")
+    header = "| embodiment | split | " + " | ".join(f"{lv} blocks" for lv in levels) + " | total |"
+    print(header)
+    print("|---|---|" + "---:|" * (len(levels) + 1))
+    for emb in card.embodiments:
+        for split in ("train", "test"):
+            row = [counts.get((emb, split, lv), 0) for lv in levels]
+            print(f"| {emb} | {split} | " + " | ".join(str(n) for n in row) + f" | {sum(row)} |")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mqme-bench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -83,12 +122,34 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--layout", choices=LAYOUTS, default="random")
     render.add_argument("--view", choices=("allo", "ego"), default="allo")
     render.set_defaults(func=render_rollout)
+
+    dataset = sub.add_parser("dataset", help="build, verify, describe or export a versioned dataset")
+    ds = dataset.add_subparsers(dest="dataset_command", required=True)
+    b = ds.add_parser("build", help="generate a dataset deterministically (checked against its manifest)")
+    b.add_argument("dataset_id")
+    b.add_argument("--force", action="store_true", help="rebuild even if already built")
+    b.add_argument(
+        "--record-manifest", action="store_true", help="(maintainers) write the built files' sha256 into the card"
+    )
+    b.set_defaults(func=_dataset_build)
+    v = ds.add_parser("verify", help="check a built dataset's files against the card's sha256 manifest")
+    v.add_argument("dataset_id")
+    v.set_defaults(func=_dataset_verify)
+    i = ds.add_parser("info", help="counts per embodiment x split x final blocks in goal (builds on first use)")
+    i.add_argument("dataset_id")
+    i.set_defaults(func=_dataset_info)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    from mqme_bench.data.dataset import DatasetError
+
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except (DatasetError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

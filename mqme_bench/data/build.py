@@ -1,0 +1,131 @@
+"""Deterministic dataset generation: scripted experts degraded by epsilon-random actions.
+
+For each embodiment, episode k resets with seed ``card.seed + 1_000_000 * e + k`` and plays the
+expert, replacing each action by a uniform random one with probability ``eps`` (the card's noise
+levels, cycled episode by episode; the coin flips come from a generator seeded with the same
+episode seed). An episode is kept while its final blocks-in-goal level still needs episodes,
+train before test; identical episodes are never kept twice. The same card gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+import mqme_bench
+from mqme_bench.data.cards import CARDS_DIR, SPLITS, DatasetCard, get_card, resolve_card
+from mqme_bench.data.dataset import DatasetError, Episode, data_root, manifest_of, write_split
+from mqme_bench.envs.embodiments import get_embodiment
+from mqme_bench.experts import make_expert
+
+SEED_STRIDE = 1_000_000
+MAX_ATTEMPTS_PER_EPISODE = 50  # give up (with a clear error) if a level stays out of reach
+
+
+def play_episode(
+    embodiment: str, seed: int, noise: float, env: gym.Env
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """One noisy-expert episode: (states (T+1, 20), actions (T, dim), rewards (T,), final blocks)."""
+    expert = make_expert(embodiment)
+    expert.reset()
+    rng = np.random.default_rng([seed, 1])
+    _, info = env.reset(seed=seed)
+    states, actions, rewards = [info["world_state"]], [], []
+    truncated = terminated = False
+    dim = env.action_space.shape[0]
+    while not (truncated or terminated):
+        if rng.random() < noise:
+            action = rng.uniform(-1.0, 1.0, dim).astype(np.float32)
+        else:
+            action = expert.act(info["world_state"])
+        _, reward, terminated, truncated, info = env.step(action)
+        states.append(info["world_state"])
+        actions.append(action)
+        rewards.append(reward)
+    return np.array(states), np.array(actions, np.float32), np.array(rewards, np.float64), int(info["blocks_in_goal"])
+
+
+def generate_embodiment(
+    card: DatasetCard, embodiment: str, progress: Callable[[int], None] | None = None
+) -> dict[str, list[Episode]]:
+    """All episodes of one embodiment, per split, in the card's order."""
+    index = card.embodiments.index(embodiment)
+    env = gym.make(get_embodiment(embodiment).env_id, **card.env_kwargs)
+    need = {s: dict(card.per_level[s]) for s in SPLITS}
+    kept: dict[str, list[Episode]] = {s: [] for s in SPLITS}
+    seen: set[bytes] = set()
+    total = sum(card.episodes_per_split(s) for s in SPLITS)
+    k = 0
+    while sum(len(v) for v in kept.values()) < total:
+        if k > MAX_ATTEMPTS_PER_EPISODE * total:
+            raise DatasetError(f"{card.id}/{embodiment}: levels still missing after {k} episodes: {need}")
+        seed = card.seed + SEED_STRIDE * index + k
+        noise = card.noise_levels[k % len(card.noise_levels)]
+        k += 1
+        states, actions, rewards, blocks = play_episode(embodiment, seed, noise, env)
+        split = next((s for s in SPLITS if need[s].get(blocks, 0) > 0), None)
+        digest = hashlib.sha256(states.tobytes()).digest()
+        if split is None or digest in seen:
+            continue
+        seen.add(digest)
+        need[split][blocks] -= 1
+        policy = "expert" if noise == 0 else "expert+eps"
+        kept[split].append(
+            Episode(card.id, embodiment, split, len(kept[split]), states, actions, rewards, blocks, noise, seed, policy)
+        )
+        if progress is not None:
+            progress(1)
+    return kept
+
+
+def build(
+    dataset: str | DatasetCard, root: Path | None = None, force: bool = False, progress: bool = True, check: bool = True
+) -> Path:
+    """Build a dataset into ``<root>/<id>`` (atomically: a temporary folder renamed at the end).
+
+    Returns the folder. An existing complete build is kept unless ``force``. The result must
+    match the card's manifest; a mismatch raises ``DatasetError`` (and keeps the build aside
+    for inspection as ``<id>.mismatch``).
+    """
+    card = resolve_card(dataset)
+    dataset_id = card.id
+    root = root or data_root()
+    final = root / dataset_id
+    if final.exists() and not force:
+        return final
+    tmp = root / f"{dataset_id}.partial"
+    shutil.rmtree(tmp, ignore_errors=True)
+    total = len(card.embodiments) * sum(card.episodes_per_split(s) for s in SPLITS)
+    with tqdm(total=total, desc=f"building {dataset_id}", unit="episode", disable=not progress) as bar:
+        for emb in card.embodiments:
+            bar.set_postfix(embodiment=emb)
+            for split, episodes in generate_embodiment(card, emb, bar.update).items():
+                write_split(tmp / emb / split, episodes)
+    manifest = manifest_of(tmp, card)
+    if check and manifest != card.manifest:
+        aside = root / f"{dataset_id}.mismatch"
+        shutil.rmtree(aside, ignore_errors=True)
+        tmp.rename(aside)
+        differ = sorted(k for k in manifest if manifest[k] != card.manifest.get(k))
+        raise DatasetError(
+            f"building {dataset_id} did not reproduce its manifest ({len(differ)} files differ, e.g. "
+            f"{differ[:3]}); the build is kept at {aside}. mqme-bench {mqme_bench.__version__}"
+        )
+    shutil.rmtree(final, ignore_errors=True)
+    tmp.rename(final)
+    return final
+
+
+def record_manifest(dataset_id: str, folder: Path) -> Path:
+    """Write the sha256 manifest of a fresh build into the shipped card (maintainers, editable installs)."""
+    card = get_card(dataset_id)
+    recorded = DatasetCard(**{**card.__dict__, "manifest": manifest_of(folder, card)})
+    path = CARDS_DIR / f"{dataset_id}.json"
+    path.write_text(recorded.to_json())
+    return path

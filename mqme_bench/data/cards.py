@@ -1,0 +1,106 @@
+"""Dataset cards: what a dataset version contains and how it is generated, plus its sha256 manifest.
+
+A card is a JSON file shipped with the package (``mqme_bench/data/cards/<id>.json``), loaded
+into a frozen ``DatasetCard``. Its ``manifest`` maps every data file (relative to the dataset's
+folder) to its sha256; a build must reproduce it exactly and every load checks it.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mqme_bench.envs.embodiments import EMBODIMENTS
+from mqme_bench.envs.render import RENDERER_VERSION
+
+CARDS_DIR = Path(__file__).parent / "cards"
+SPLITS = ("train", "test")
+ID_PATTERN = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*-v\d+$")
+
+
+@dataclass(frozen=True)
+class DatasetCard:
+    """A versioned dataset's definition.
+
+    Attributes:
+        id: ``name-vN``, e.g. ``mqme-sweep-v0``.
+        description: one paragraph for humans.
+        embodiments: lowercase embodiment names, in build order.
+        per_level: episodes per final blocks-in-goal level (0..3) and split; a level absent from
+            a split's mapping is not collected.
+        noise_levels: the epsilon values (probability of a uniform random action at a step)
+            cycled through episode by episode.
+        seed: base seed; episode k of embodiment e resets with ``seed + 1_000_000 * e + k``.
+        env_kwargs: keyword arguments of ``gymnasium.make`` for every episode.
+        renderer_version: the renderer the frames are drawn with.
+        manifest: relative file path -> sha256 of the built files.
+    """
+
+    id: str
+    description: str
+    embodiments: tuple[str, ...]
+    per_level: dict[str, dict[int, int]]
+    noise_levels: tuple[float, ...]
+    seed: int
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    renderer_version: int = RENDERER_VERSION
+    manifest: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not ID_PATTERN.match(self.id):
+            raise ValueError(f"dataset id {self.id!r} must look like 'name-v0'")
+        unknown = [e for e in self.embodiments if e not in EMBODIMENTS]
+        if unknown:
+            raise ValueError(f"card {self.id}: unknown embodiments {unknown}; choose from {sorted(EMBODIMENTS)}")
+        if set(self.per_level) != set(SPLITS):
+            raise ValueError(f"card {self.id}: per_level must give exactly the splits {list(SPLITS)}")
+        for split, levels in self.per_level.items():
+            if not levels or any(level not in (0, 1, 2, 3) or n < 0 for level, n in levels.items()):
+                raise ValueError(f"card {self.id}: split {split} needs levels in 0..3 with counts >= 0")
+        if not self.noise_levels or any(not 0.0 <= e <= 1.0 for e in self.noise_levels):
+            raise ValueError(f"card {self.id}: noise levels must lie in [0, 1]")
+
+    @property
+    def name(self) -> str:
+        return self.id.rsplit("-v", 1)[0]
+
+    @property
+    def version(self) -> int:
+        return int(self.id.rsplit("-v", 1)[1])
+
+    def episodes_per_split(self, split: str) -> int:
+        return sum(self.per_level[split].values())
+
+    def to_json(self) -> str:
+        data = asdict(self)
+        data["per_level"] = {s: {str(k): v for k, v in lv.items()} for s, lv in self.per_level.items()}
+        return json.dumps(data, indent=2, sort_keys=False) + "\n"
+
+    @classmethod
+    def from_json(cls, text: str) -> DatasetCard:
+        data = json.loads(text)
+        data["embodiments"] = tuple(data["embodiments"])
+        data["noise_levels"] = tuple(data["noise_levels"])
+        data["per_level"] = {s: {int(k): int(v) for k, v in lv.items()} for s, lv in data["per_level"].items()}
+        return cls(**data)
+
+
+def dataset_ids() -> list[str]:
+    """Ids of the dataset versions this package ships cards for."""
+    return sorted(p.stem for p in CARDS_DIR.glob("*.json"))
+
+
+def get_card(dataset_id: str) -> DatasetCard:
+    """The shipped card of ``dataset_id``; ``ValueError`` naming the known ids otherwise."""
+    path = CARDS_DIR / f"{dataset_id}.json"
+    if not path.is_file():
+        raise ValueError(f"unknown dataset {dataset_id!r}; known datasets: {dataset_ids()}")
+    return DatasetCard.from_json(path.read_text())
+
+
+def resolve_card(dataset: str | DatasetCard) -> DatasetCard:
+    """A card from an id (a shipped card) or a card itself (e.g. a small one built for a test)."""
+    return dataset if isinstance(dataset, DatasetCard) else get_card(dataset)
