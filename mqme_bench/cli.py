@@ -109,6 +109,21 @@ def _dataset_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _dataset_export(args: argparse.Namespace) -> int:
+    from mqme_bench.data import get_card, load
+    from mqme_bench.data.export import export_minari, export_xirl
+
+    card = get_card(args.dataset_id)
+    split = None if args.split == "both" else args.split
+    episodes = load(card.id, split=split, embodiments=args.embodiments)
+    if args.format == "xirl":
+        out = export_xirl(episodes, args.out, size=args.size, overwrite=args.overwrite)
+    else:
+        out = export_minari(episodes, card.id, args.out, overwrite=args.overwrite, env_kwargs=card.env_kwargs)
+    print(f"exported {len(episodes)} episodes of {card.id} as {args.format} to {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mqme-bench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -138,6 +153,15 @@ def build_parser() -> argparse.ArgumentParser:
     i = ds.add_parser("info", help="counts per embodiment x split x final blocks in goal (builds on first use)")
     i.add_argument("dataset_id")
     i.set_defaults(func=_dataset_info)
+    x = ds.add_parser("export", help="write a dataset for other tools: Minari, or XIRL frame folders")
+    x.add_argument("dataset_id")
+    x.add_argument("--format", choices=("minari", "xirl"), required=True)
+    x.add_argument("--out", type=Path, required=True, help="output folder (Minari: the datasets root)")
+    x.add_argument("--split", choices=("train", "test", "both"), default="both")
+    x.add_argument("--embodiments", nargs="+", default=None, help="default: all")
+    x.add_argument("--size", type=int, default=112, help="frame size for --format xirl")
+    x.add_argument("--overwrite", action="store_true")
+    x.set_defaults(func=_dataset_export)
     return parser
 
 

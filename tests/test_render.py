@@ -97,3 +97,16 @@ def test_colours_are_the_originals():
     for rgb in [(255, 255, 255), (250, 190, 209), (245, 129, 165), (162, 163, 175), to_bytes(BACKGROUND)]:
         assert rgb in colours
     assert to_bytes(BACKGROUND) == (231, 231, 234)
+
+
+def test_a_forked_child_renders_the_same_frames():
+    import os
+
+    states, style = _random_states("MQME-Sweep-MediumStick-v0", n=16)
+    parent = get_renderer(style, 112).render_batch(states)
+    pid = os.fork()
+    if pid == 0:  # the child: numba's OpenMP layer would abort a parallel kernel here
+        ok = np.array_equal(get_renderer(style, 112).render_batch(states), parent)
+        os._exit(0 if ok else 1)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import colorsys
 import math
+import os
 from dataclasses import dataclass
 from typing import Final
 
@@ -349,6 +350,23 @@ def _render_many(states, out, background, ego, eyes, tables):  # pragma: no cove
 
 
 @numba.njit(cache=True, nogil=True)
+def _render_many_serial(states, out, background, ego, eyes, tables):  # pragma: no cover - compiled
+    for n in range(states.shape[0]):
+        _render_one(states[n], out[n], background, ego, eyes, tables)
+
+
+# numba's OpenMP layer aborts a forked child (e.g. a DataLoader worker) that starts parallel work
+# after its parent did; such children render serially, which is what a worker process wants anyway.
+_PARALLEL_PID: list[int] = []
+
+
+def _parallel_allowed() -> bool:
+    if not _PARALLEL_PID:
+        _PARALLEL_PID.append(os.getpid())
+    return _PARALLEL_PID[0] == os.getpid()
+
+
+@numba.njit(cache=True, nogil=True)
 def _render_background(out, tables):  # pragma: no cover - compiled
     kind, frame, fill, line, half_width, circle, part_range, vert_range, verts = tables
     poses = np.zeros((N_FRAMES, 3))
@@ -416,7 +434,8 @@ class Renderer:
             out = np.empty(shape, np.uint8)
         elif out.shape != shape or out.dtype != np.uint8 or not out.flags.c_contiguous:
             raise ValueError(f"out must be a C-contiguous uint8 array of shape {shape}")
-        _render_many(states, out, self._background, self._ego, self._eyes, self._tables)
+        kernel = _render_many if len(states) > 1 and _parallel_allowed() else _render_many_serial
+        kernel(states, out, self._background, self._ego, self._eyes, self._tables)
         return out
 
 

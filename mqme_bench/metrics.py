@@ -1,0 +1,195 @@
+"""How well a reward ranks held-out demonstrations, without RL (the paper's Table 1), and score normalisation.
+
+A reward here is a batched callable from frames ``(N, H, W, 3)`` uint8 to rewards ``(N,)``.
+For an episode of ``T`` steps with world states ``s_0 .. s_T``, the reward of step ``t`` is
+the reward of the *post-step* frame, ``r_hat(render(s_{t+1}))``, exactly as in the RL protocol;
+the reset frame ``s_0`` earns nothing. So the predicted return sums frames ``1..T`` and the
+ground-truth return is ``sum(episode.rewards)`` (the ground-truth reward of step ``t`` is the
+fraction of blocks in the goal in ``s_{t+1}``).
+
+Ties are exact float equality; every pair of episodes is compared once (``i < j``), in
+``O(N^2)`` memory and time, which is instant for the paper's 400 demos and fine for thousands.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mqme_bench.data.dataset import Episode
+from mqme_bench.envs.render import SceneStyle, get_renderer
+
+RewardFn = Callable[[NDArray[np.uint8]], ArrayLike]
+"""A batched reward: frames ``(N, H, W, 3)`` uint8 -> rewards ``(N,)`` (any real dtype)."""
+
+
+def apply_reward(reward_fn: RewardFn, frames: NDArray[np.uint8]) -> NDArray[np.float64]:
+    """``reward_fn(frames)`` as ``(N,)`` float64; ``ValueError`` if its shape is wrong or a value is not finite."""
+    out = np.asarray(reward_fn(frames), dtype=np.float64)
+    if out.shape != (len(frames),):
+        n = len(frames)
+        raise ValueError(f"the reward callable returned shape {out.shape} for {n} frames; want ({n},)")
+    if not np.isfinite(out).all():
+        raise ValueError("the reward callable returned NaN or inf")
+    return out
+
+
+def _pair_signs(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``sign(x[j] - x[i])`` for every pair ``i < j``, in ``np.triu_indices`` order."""
+    i, j = np.triu_indices(len(x), k=1)
+    return np.sign(x[j] - x[i])
+
+
+def _as_pair(x: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    a, b = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    if a.ndim != 1 or a.shape != b.shape:
+        raise ValueError(f"need two 1-D arrays of the same length, got shapes {a.shape} and {b.shape}")
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        raise ValueError("values must be finite")
+    return a, b
+
+
+def kendall_tau(x: ArrayLike, y: ArrayLike) -> float | None:
+    """Kendall's tau-b between two ``(N,)`` arrays, in ``[-1, 1]``.
+
+    ``(C - D) / sqrt((P - Tx) (P - Ty))`` over the ``P = N (N - 1) / 2`` pairs, where ``C`` and
+    ``D`` count concordant and discordant pairs and ``Tx``, ``Ty`` the pairs tied in ``x``, in ``y``
+    (a pair tied in either counts as neither concordant nor discordant). This is scipy's default
+    ``kendalltau``. ``None`` when undefined: fewer than 2 values, or all of ``x`` or all of ``y`` equal.
+    """
+    a, b = _as_pair(x, y)
+    sx, sy = _pair_signs(a), _pair_signs(b)
+    untied_x, untied_y = np.count_nonzero(sx), np.count_nonzero(sy)
+    if untied_x == 0 or untied_y == 0:
+        return None
+    return float(np.dot(sx, sy) / math.sqrt(untied_x * untied_y))
+
+
+def pairwise_accuracy(truth: ArrayLike, pred: ArrayLike) -> tuple[float | None, int]:
+    """Fraction of pairs that ``pred`` orders as ``truth`` does, and how many pairs were scored.
+
+    Only pairs whose ``truth`` differs are scored (a tie has no order to agree with). A scored
+    pair counts 1 if ``pred`` orders it the same way, 0 if the other way, and 1/2 if ``pred``
+    ties it, so a constant ``pred`` scores 0.5, like chance. ``None`` (and 0 pairs) when every
+    ``truth`` is equal.
+    """
+    a, b = _as_pair(truth, pred)
+    st = _pair_signs(a)
+    scored = st != 0
+    n = int(np.count_nonzero(scored))
+    if n == 0:
+        return None, 0
+    agree = st[scored] * _pair_signs(b)[scored]
+    return float((np.count_nonzero(agree > 0) + 0.5 * np.count_nonzero(agree == 0)) / n), n
+
+
+def _average_ranks(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """1-based ranks, tied values sharing the mean of their ranks."""
+    _, inverse, counts = np.unique(x, return_inverse=True, return_counts=True)
+    last = np.cumsum(counts)
+    return (last - (counts - 1) / 2.0)[inverse]
+
+
+def spearman(x: ArrayLike, y: ArrayLike) -> float | None:
+    """Spearman's rank correlation (Pearson's on average ranks), in ``[-1, 1]``; ``None`` if either is constant."""
+    a, b = _as_pair(x, y)
+    if len(a) < 2 or np.all(a == a[0]) or np.all(b == b[0]):
+        return None
+    ra, rb = _average_ranks(a), _average_ranks(b)
+    ra, rb = ra - ra.mean(), rb - rb.mean()
+    return float(np.dot(ra, rb) / math.sqrt(np.dot(ra, ra) * np.dot(rb, rb)))
+
+
+def predict_rewards(
+    reward_fn: RewardFn, episodes: Sequence[Episode], size: int = 112, batch: int = 256
+) -> list[NDArray[np.float64]]:
+    """Per episode, the predicted reward of each step, ``(T,)`` float64: ``reward_fn`` of post-step frames ``1..T``.
+
+    Frames are rendered from the world states at ``size`` pixels (the environment's renderer
+    and scene) and handed to ``reward_fn`` ``batch`` at a time, across episode boundaries.
+    """
+    if batch < 1:
+        raise ValueError(f"batch must be >= 1, got {batch}")
+    out: list[NDArray[np.float64]] = [np.empty(0)] * len(episodes)
+    by_embodiment: dict[str, list[int]] = {}
+    for k, e in enumerate(episodes):
+        by_embodiment.setdefault(e.embodiment, []).append(k)
+    for embodiment, members in by_embodiment.items():
+        renderer = get_renderer(SceneStyle(embodiment=embodiment), size)
+        states = np.concatenate([episodes[k].states[1:] for k in members])
+        rewards = np.empty(len(states))
+        for lo in range(0, len(states), batch):
+            rewards[lo : lo + batch] = apply_reward(reward_fn, renderer.render_batch(states[lo : lo + batch]))
+        bounds = np.cumsum([0] + [episodes[k].length for k in members])
+        for k, lo, hi in zip(members, bounds[:-1], bounds[1:]):
+            out[k] = rewards[lo:hi]
+    return out
+
+
+@dataclass(frozen=True)
+class RewardMetrics:
+    """How a reward ranks a set of episodes (see the module docstring for conventions).
+
+    Attributes:
+        n_episodes: episodes scored.
+        kendall_tau: tau-b between ground-truth and predicted returns; ``None`` if undefined.
+        pairwise_accuracy: agreement over pairs with different ground-truth returns (a predicted
+            tie counts 1/2); ``None`` if all ground-truth returns are equal.
+        n_pairs: pairs scored by ``pairwise_accuracy``.
+        progress_correlation: mean over episodes of Spearman's rho between the predicted reward of
+            each step and the ground-truth reward (fraction of blocks in the goal) of that step,
+            over episodes where both vary; ``None`` if there are none.
+        n_progress_episodes: episodes averaged into ``progress_correlation``.
+        frame_size: frame size in pixels the reward was given.
+    """
+
+    n_episodes: int
+    kendall_tau: float | None
+    pairwise_accuracy: float | None
+    n_pairs: int
+    progress_correlation: float | None
+    n_progress_episodes: int
+    frame_size: int
+
+
+def reward_metrics(
+    reward_fn: RewardFn, episodes: Sequence[Episode], size: int = 112, batch: int = 256
+) -> RewardMetrics:
+    """Score ``reward_fn`` on ``episodes`` (the paper: the held-out embodiment's 400 test demos).
+
+    Args:
+        reward_fn: frames ``(N, size, size, 3)`` uint8 -> rewards ``(N,)``.
+        episodes: at least 2 episodes, any embodiments.
+        size: frame size in pixels.
+        batch: frames per ``reward_fn`` call.
+    """
+    if len(episodes) < 2:
+        raise ValueError(f"need at least 2 episodes to rank, got {len(episodes)}")
+    predicted = predict_rewards(reward_fn, episodes, size=size, batch=batch)
+    truth = np.array([e.ground_truth_return for e in episodes])
+    pred = np.array([p.sum() for p in predicted])
+    accuracy, n_pairs = pairwise_accuracy(truth, pred)
+    progress = [rho for e, p in zip(episodes, predicted) if (rho := spearman(p, e.rewards)) is not None]
+    return RewardMetrics(
+        n_episodes=len(episodes),
+        kendall_tau=kendall_tau(truth, pred),
+        pairwise_accuracy=accuracy,
+        n_pairs=n_pairs,
+        progress_correlation=float(np.mean(progress)) if progress else None,
+        n_progress_episodes=len(progress),
+        frame_size=size,
+    )
+
+
+def normalized_score(score: float, random_score: float, oracle_score: float) -> float:
+    """``100 (score - random) / (oracle - random)``: 0 = the random policy, 100 = ground-truth SAC.
+
+    All three are the same measure (e.g. the final ``eval_score``) on the same embodiment.
+    """
+    if oracle_score == random_score:
+        raise ValueError(f"the oracle and random scores are equal ({oracle_score}); the normalisation is undefined")
+    return 100.0 * (score - random_score) / (oracle_score - random_score)

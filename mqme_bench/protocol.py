@@ -1,0 +1,705 @@
+"""THE evaluation protocol: SAC on the held-out embodiment with a method's reward, scored by the ground truth.
+
+Every method is scored by the same run; only the reward differs. ``run`` trains
+stable-baselines3 SAC on the held-out embodiment (MediumStick by default) from state
+observations, the last ``frame_stack`` (3) state vectors stacked, as XIRL did. The reward is
+either the environment's ground truth (``reward=None``) or a method's batched callable
+``frames (N, H, W, 3) uint8 -> rewards (N,)`` applied to the rendered frame of each *post-step*
+state ``r(s_{t+1})``: after every vector step the post-step world states of all sub-envs are
+rendered in one ``render_batch`` call and rewarded in one call. The policy is evaluated with
+the ground-truth reward at step 0 and every ``eval_every`` steps on ``eval_episodes``
+deterministic episodes (the mean action), whose layouts come from ``reset(seed=EVAL_SEED_BASE + j)``.
+
+Seeds: training episode ``k`` of sub-env ``i`` resets with ``training_seed(seed, i, k, n_envs)``
+``= seed * SEED_BLOCK + k * n_envs + i``, below ``EVAL_SEED_BASE`` for every allowed run seed
+(``0 <= seed < MAX_SEED``), so training and evaluation layouts never share a seed. SB3 itself
+draws replay minibatches from NumPy's global generator and policy noise from torch's; it seeds
+them from the run seed (SB3's ``seed=``) and checkpoints save and restore their states.
+
+Output, in ``out_dir``: ``result.json`` (``mqme_bench.results``; a running version is written at
+each checkpoint), ``model.zip`` (the final policy), ``tb/`` (TensorBoard: ``charts/eval_score``,
+``charts/eval_return``, ``charts/episodic_return`` (the reward being optimised),
+``charts/episodic_final_blocks``, ``charts/SPS``, ``losses/actor_loss``, ``losses/critic_loss``,
+``losses/alpha``, ``losses/alpha_loss``) and, while running, ``checkpoints/``. Checkpoints are
+taken after an evaluation at episode boundaries (SB3 model with optimisers, replay buffer, RNG
+states, curve so far). Run the same call again after a crash and it resumes from the last one,
+reproducing the uninterrupted run exactly on the same machine; a checkpoint that cannot be read is
+discarded and the run restarts cleanly. A finished result is never overwritten unless
+``overwrite=True``. The reward callable must be deterministic and stateless across calls.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import random
+import shutil
+import time
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any, Final
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.wrappers import FrameStackObservation
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+try:
+    import torch
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import KVWriter, Logger
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
+except ImportError as err:  # pragma: no cover - depends on the install
+    raise ImportError("mqme_bench.protocol needs torch and stable-baselines3: pip install 'mqme-bench[rl]'") from err
+
+from mqme_bench import results
+from mqme_bench.data.dataset import Episode
+from mqme_bench.envs.embodiments import Embodiment, get_embodiment
+from mqme_bench.envs.geometry import NUM_DEBRIS
+from mqme_bench.envs.render import get_renderer
+from mqme_bench.metrics import RewardFn, apply_reward, reward_metrics
+from mqme_bench.results import EvalPoint, LabelsUsed, Result
+
+__all__ = [
+    "CONFIGS",
+    "EVAL_SEED_BASE",
+    "MAX_SEED",
+    "PAPER",
+    "PAPER_STEPS",
+    "QUICK",
+    "ProtocolConfig",
+    "config_for",
+    "make_env",
+    "make_training_env",
+    "random_policy_reference",
+    "run",
+    "run_random_policy",
+    "training_seed",
+]
+
+EVAL_SEED_BASE: Final = 1_000_000_000
+SEED_BLOCK: Final = 1_000_000
+MAX_SEED: Final = EVAL_SEED_BASE // SEED_BLOCK
+PAPER_STEPS: Final = {"gripper": 500_000, "shortstick": 500_000, "mediumstick": 250_000, "longstick": 75_000}
+RESULT_FILE: Final = "result.json"
+CHECKPOINTS: Final = "checkpoints"
+_LATEST: Final = "LATEST"
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    """SAC and evaluation settings of a named protocol configuration; recorded in every result.
+
+    Steps are environment steps summed over the sub-envs (one step of 4 sub-envs is 4 steps).
+
+    Attributes:
+        name: the config's name (``paper``, ``quick``; ``<name>-custom`` once overridden).
+        total_steps: training env steps.
+        learning_starts: steps of uniform random actions that fill the replay buffer before the
+            first update.
+        buffer_size: replay capacity in transitions (allocated as ``min(buffer_size,
+            total_steps)``, which behaves identically: the buffer never wraps).
+        batch_size: transitions per SAC update.
+        hidden_sizes: hidden layers of the actor MLP and of each of the twin critics (ReLU).
+        learning_rate: Adam learning rate of the actor, the critics and the temperature.
+        init_temperature: initial entropy coefficient alpha; learned, target entropy ``-|A|``.
+        tau: Polyak coefficient of the target critics.
+        target_update_interval: the target critics move every this many gradient steps.
+        gamma: discount.
+        frame_stack: observations stack the last this many state vectors (the reset state
+            repeated at the start), shape ``(frame_stack, state_dim)``.
+        n_envs: training sub-envs stepped together (one process); their post-step frames are
+            rendered and rewarded in one batch.
+        gradient_steps: SAC updates after each vector step; ``gradient_steps == n_envs`` keeps
+            XIRL's one update per env step.
+        eval_every: env steps between evaluations (plus one at step 0).
+        eval_episodes: deterministic evaluation episodes (seeds ``EVAL_SEED_BASE + 0 .. E - 1``).
+        checkpoint_every: env steps between checkpoints, a multiple of ``eval_every`` and of
+            ``n_envs`` x the episode length.
+    """
+
+    name: str
+    total_steps: int
+    learning_starts: int
+    buffer_size: int
+    batch_size: int
+    hidden_sizes: tuple[int, ...]
+    learning_rate: float
+    init_temperature: float
+    tau: float
+    target_update_interval: int
+    gamma: float
+    frame_stack: int
+    n_envs: int
+    gradient_steps: int
+    eval_every: int
+    eval_episodes: int
+    checkpoint_every: int
+
+    def __post_init__(self) -> None:
+        if not results.NAME_PATTERN.match(self.name):
+            raise ValueError(f"config name {self.name!r} must be letters, digits and _ . + -")
+        positive = ("total_steps", "buffer_size", "batch_size", "target_update_interval", "frame_stack", "n_envs")
+        positive += ("gradient_steps", "eval_every", "eval_episodes", "checkpoint_every")
+        for name in positive:
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        if not isinstance(self.learning_starts, int) or self.learning_starts < 0:
+            raise ValueError(f"learning_starts must be an int >= 0, got {self.learning_starts!r}")
+        if not self.hidden_sizes or any(not isinstance(h, int) or h < 1 for h in self.hidden_sizes):
+            raise ValueError(f"hidden_sizes must be a non-empty tuple of ints >= 1, got {self.hidden_sizes!r}")
+        for name, lo, hi in (("learning_rate", 0, 1), ("tau", 0, 1), ("gamma", 0, 1), ("init_temperature", 0, 1e6)):
+            value = getattr(self, name)
+            if not lo < value <= hi:
+                raise ValueError(f"{name} must lie in ({lo}, {hi}], got {value!r}")
+        if self.eval_every % self.n_envs:
+            raise ValueError(f"eval_every ({self.eval_every}) must be a multiple of n_envs ({self.n_envs})")
+        if self.total_steps % self.eval_every:
+            raise ValueError(f"total_steps ({self.total_steps}) must be a multiple of eval_every ({self.eval_every})")
+        if self.checkpoint_every % self.eval_every:
+            raise ValueError(f"checkpoint_every ({self.checkpoint_every}) must be a multiple of eval_every")
+        if self.batch_size > min(self.buffer_size, self.total_steps):
+            raise ValueError(f"batch_size ({self.batch_size}) exceeds what the replay buffer can hold")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ProtocolConfig:
+        """From ``to_dict()`` or a results file's ``config``; ``ValueError`` naming missing or unknown fields."""
+        names = {f.name for f in fields(cls)}
+        if set(data) != names:
+            raise ValueError(
+                f"config fields differ: missing {sorted(names - set(data))}, unknown {sorted(set(data) - names)}"
+            )
+        return cls(**{**data, "hidden_sizes": tuple(data["hidden_sizes"])})
+
+
+PAPER: Final = ProtocolConfig(
+    name="paper",
+    total_steps=PAPER_STEPS["mediumstick"],
+    learning_starts=5_000,
+    buffer_size=1_000_000,
+    batch_size=1024,
+    hidden_sizes=(1024, 1024),
+    learning_rate=1e-4,
+    init_temperature=0.1,
+    tau=0.005,
+    target_update_interval=2,
+    gamma=0.99,
+    frame_stack=3,
+    n_envs=1,
+    gradient_steps=1,
+    eval_every=5_000,
+    eval_episodes=50,
+    checkpoint_every=50_000,
+)
+"""XIRL's and the MQME paper's SAC (``xirl/base_configs/rl.py``); steps per embodiment from ``PAPER_STEPS``.
+
+SB3's SAC differs from XIRL's in two details the protocol keeps: PyTorch's default layer init
+(XIRL: orthogonal, zero bias) and log-std clipped to [-20, 2] (XIRL: tanh-squashed into [-5, 2]).
+"""
+
+QUICK: Final = ProtocolConfig(
+    name="quick",
+    total_steps=50_000,
+    learning_starts=2_000,
+    buffer_size=1_000_000,
+    batch_size=256,
+    hidden_sizes=(256, 256),
+    learning_rate=3e-4,
+    init_temperature=0.1,
+    tau=0.005,
+    target_update_interval=2,
+    gamma=0.99,
+    frame_stack=3,
+    n_envs=1,
+    gradient_steps=1,
+    eval_every=5_000,
+    eval_episodes=50,
+    checkpoint_every=10_000,
+)
+"""CPU-sized: smaller networks and batches, a higher learning rate, 50k steps (a first guess, not yet tuned)."""
+
+CONFIGS: Final = {"paper": PAPER, "quick": QUICK}
+
+
+def config_for(name: str, embodiment: str = "mediumstick", **overrides: Any) -> ProtocolConfig:
+    """The named config for ``embodiment`` (``paper`` takes its step budget from ``PAPER_STEPS``).
+
+    ``overrides`` replace fields (``None`` values are ignored, for CLIs); a config that differs
+    from the named one is renamed ``<name>-custom``, so results never pass it off as the original.
+    """
+    if name not in CONFIGS:
+        raise ValueError(f"unknown config {name!r}; choose one of {sorted(CONFIGS)}")
+    base = CONFIGS[name]
+    if name == "paper":
+        base = replace(base, total_steps=PAPER_STEPS[get_embodiment(embodiment).name])
+    known = {f.name for f in fields(ProtocolConfig)} - {"name"}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ValueError(f"unknown config field(s) {unknown}; valid: {sorted(known)}")
+    changes = {k: v for k, v in overrides.items() if v is not None and v != getattr(base, k)}
+    return replace(base, name=f"{name}-custom", **changes) if changes else base
+
+
+def training_seed(seed: int, env_index: int, episode: int, n_envs: int) -> int:
+    """The ``reset`` seed of training episode ``episode`` of sub-env ``env_index`` in a run with ``seed``."""
+    return seed * SEED_BLOCK + episode * n_envs + env_index
+
+
+def make_env(embodiment: str = "mediumstick", frame_stack: int = 3) -> gym.Env:
+    """The protocol's env: state observations of ``embodiment``, stacked to ``(frame_stack, state_dim)`` float32."""
+    return FrameStackObservation(gym.make(get_embodiment(embodiment).env_id, obs_type="state"), frame_stack)
+
+
+class _ScheduledSeeds(gym.Wrapper):
+    """Resets episode ``k`` with seed ``first + stride * k``, ignoring the seed a caller passes."""
+
+    def __init__(self, env: gym.Env, first: int, stride: int):
+        super().__init__(env)
+        self.first, self.stride, self.next_episode = first, stride, 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        seed = self.first + self.stride * self.next_episode
+        self.next_episode += 1
+        return self.env.reset(seed=seed, options=options)
+
+
+class _FrameReward(VecEnvWrapper):
+    """Replaces the env reward by ``reward_fn`` of the post-step frames, rendered in one batch per scene style."""
+
+    def __init__(self, venv: VecEnv, reward_fn: RewardFn, frame_size: int):
+        super().__init__(venv)
+        self.reward_fn, self.frame_size = reward_fn, frame_size
+        self._styles: list[Any] = []
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        # The style of the episode the post-step state belongs to: read before a done resets it.
+        self._styles = self.venv.get_attr("style")
+        self.venv.step_async(actions)
+
+    def step_wait(self):
+        obs, _, dones, infos = self.venv.step_wait()
+        states = np.stack([info["world_state"] for info in infos])
+        rewards = np.empty(len(infos), np.float32)
+        for style in dict.fromkeys(self._styles):
+            idx = [i for i, s in enumerate(self._styles) if s == style]
+            frames = get_renderer(style, self.frame_size).render_batch(states[idx])
+            rewards[idx] = apply_reward(self.reward_fn, frames)
+        return obs, rewards, dones, infos
+
+
+def make_training_env(
+    embodiment: str, config: ProtocolConfig, seed: int, reward: RewardFn | None = None, frame_size: int = 112
+) -> VecEnv:
+    """The training vector env (SB3 ``DummyVecEnv`` of ``config.n_envs``), with the seed schedule and the reward.
+
+    With ``reward=None`` the reward is the ground truth (fraction of blocks in the goal);
+    otherwise it is ``reward`` of the post-step frames at ``frame_size`` pixels.
+    """
+    n = config.n_envs
+
+    def thunk(i: int) -> Callable[[], gym.Env]:
+        return lambda: _ScheduledSeeds(make_env(embodiment, config.frame_stack), training_seed(seed, i, 0, n), n)
+
+    venv: VecEnv = DummyVecEnv([thunk(i) for i in range(n)])
+    return venv if reward is None else _FrameReward(venv, reward, frame_size)
+
+
+class _SAC(SAC):
+    """SB3's SAC with XIRL's target schedule: the target critics move on every
+    ``target_update_interval``-th gradient step of the run (SB3 counts within each ``train``
+    call, which with one gradient step per call moves them on every step)."""
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        interval, tau = self.target_update_interval, self.tau
+        self.target_update_interval = 1
+        try:
+            for _ in range(gradient_steps):
+                self.tau = tau if self._n_updates % interval == 0 else 0.0  # tau 0 leaves the targets as they are
+                super().train(1, batch_size)
+        finally:
+            self.target_update_interval, self.tau = interval, tau
+
+
+class _Evaluator:
+    """``eval_episodes`` fixed-seed episodes played in lockstep with a batched policy."""
+
+    def __init__(self, embodiment: str, episodes: int, frame_stack: int):
+        self.envs = [make_env(embodiment, frame_stack) for _ in range(episodes)]
+
+    def __call__(self, act: Callable[[NDArray[np.float32]], NDArray[np.float32]], step: int) -> EvalPoint:
+        obs = np.stack([env.reset(seed=EVAL_SEED_BASE + j)[0] for j, env in enumerate(self.envs)])
+        returns = np.zeros(len(self.envs))
+        while True:
+            out = [env.step(a) for env, a in zip(self.envs, act(obs))]
+            obs = np.stack([o[0] for o in out])
+            returns += [o[1] for o in out]
+            ends = [o[2] or o[3] for o in out]
+            if all(ends):
+                break
+            if any(ends):
+                raise RuntimeError("evaluation episodes must all have the same length")
+        blocks = np.array([o[4]["blocks_in_goal"] for o in out])
+        return EvalPoint(step=step, eval_score=float(blocks.mean() / NUM_DEBRIS), eval_return=float(returns.mean()))
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+_SB3_SCALARS: Final = {
+    "train/actor_loss": "losses/actor_loss",
+    "train/critic_loss": "losses/critic_loss",
+    "train/ent_coef": "losses/alpha",
+    "train/ent_coef_loss": "losses/alpha_loss",
+    "time/fps": "charts/SPS",
+}
+
+
+class _Scalars(KVWriter):
+    """SB3's logger output into our TensorBoard writer, renamed to ``losses/`` and ``charts/``."""
+
+    def __init__(self, writer: Any):
+        self.writer = writer
+
+    def write(self, key_values: dict[str, Any], key_excluded: dict[str, Any], step: int = 0) -> None:
+        for key, value in key_values.items():
+            if key in _SB3_SCALARS:
+                self.writer.add_scalar(_SB3_SCALARS[key], value, step)
+
+    def close(self) -> None:
+        """The run closes the writer."""
+
+
+def _summary_writer(folder: Path, purge_step: int | None) -> Any:
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        warnings.warn("tensorboard is not installed: no TensorBoard logs (pip install tensorboard)", stacklevel=3)
+        return None
+    return SummaryWriter(str(folder), purge_step=purge_step)
+
+
+class _Progress(BaseCallback):
+    """Advances the progress bar, logs training episodes, calls the user's ``on_step``."""
+
+    def __init__(self, bar: tqdm, writer: Any, n_envs: int, on_step: Callable[[int], None] | None):
+        super().__init__()
+        self.bar, self.writer, self.user_on_step = bar, writer, on_step
+        self.returns = np.zeros(n_envs)
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        self.returns += self.locals["rewards"]
+        for i in np.flatnonzero(self.locals["dones"]):
+            if self.writer is not None:
+                self.writer.add_scalar("charts/episodic_return", self.returns[i], self.num_timesteps)
+                blocks = self.locals["infos"][i]["blocks_in_goal"]
+                self.writer.add_scalar("charts/episodic_final_blocks", blocks, self.num_timesteps)
+            self.returns[i] = 0.0
+        if self.user_on_step is not None:
+            self.user_on_step(self.num_timesteps)
+        return True
+
+
+def _new_model(config: ProtocolConfig, venv: VecEnv, seed: int, device: str) -> _SAC:
+    return _SAC(
+        "MlpPolicy",
+        venv,
+        learning_rate=config.learning_rate,
+        buffer_size=min(config.buffer_size, config.total_steps),
+        learning_starts=config.learning_starts,
+        batch_size=config.batch_size,
+        tau=config.tau,
+        gamma=config.gamma,
+        train_freq=1,
+        gradient_steps=config.gradient_steps,
+        ent_coef=f"auto_{config.init_temperature}",
+        target_update_interval=config.target_update_interval,
+        policy_kwargs={"net_arch": list(config.hidden_sizes)},
+        seed=seed,
+        device=device,
+        verbose=0,
+    )
+
+
+def _rng_states(model: _SAC) -> dict[str, Any]:
+    return {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),  # noqa: NPY002 - SB3 samples replay minibatches from it
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+        "action_space": model.action_space.np_random.bit_generator.state,
+    }
+
+
+def _restore_rng_states(model: _SAC, states: dict[str, Any]) -> None:
+    random.setstate(states["python"])
+    np.random.set_state(states["numpy"])  # noqa: NPY002
+    torch.set_rng_state(states["torch"])
+    if states["cuda"] is not None and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(states["cuda"])
+    model.action_space.np_random.bit_generator.state = states["action_space"]
+
+
+def _save_checkpoint(folder: Path, model: _SAC, venv: VecEnv, state: dict[str, Any]) -> None:
+    """Write a complete checkpoint directory, then point ``LATEST`` at it (atomically), then drop older ones."""
+    name = f"step-{model.num_timesteps:010d}"
+    tmp = folder / f"{name}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    model.save(tmp / "model.zip")
+    model.save_replay_buffer(tmp / "replay.pkl")
+    # At an episode boundary every sub-env has just been reset: resume replays that reset.
+    extra = {"next_episode": [k - 1 for k in venv.get_attr("next_episode")], "rng": _rng_states(model)}
+    with open(tmp / "state.pkl", "wb") as f:
+        pickle.dump({**state, **extra}, f)
+    shutil.rmtree(folder / name, ignore_errors=True)
+    os.replace(tmp, folder / name)
+    pointer = folder / f"{_LATEST}.tmp"
+    pointer.write_text(name)
+    os.replace(pointer, folder / _LATEST)
+    for old in folder.glob("step-*"):
+        if old.name != name:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def _load_checkpoint(
+    folder: Path, identity: dict[str, Any], venv: VecEnv, device: str
+) -> tuple[_SAC, dict[str, Any]] | None:
+    """The model and run state of the last checkpoint, or None (a broken checkpoint is removed, with a warning)."""
+    if not (folder / _LATEST).is_file():
+        return None
+    try:
+        path = folder / (folder / _LATEST).read_text().strip()
+        with open(path / "state.pkl", "rb") as f:
+            state = pickle.load(f)
+        identical = state["identity"] == identity
+    except (OSError, pickle.UnpicklingError, EOFError, KeyError) as err:
+        warnings.warn(f"discarding the unreadable checkpoint in {folder} ({err!r}); starting over", stacklevel=3)
+        shutil.rmtree(folder)
+        return None
+    if not identical:
+        raise ValueError(
+            f"{folder} holds a checkpoint of a different run ({state['identity']}); "
+            f"use another out_dir, or overwrite=True to discard it"
+        )
+    model = _SAC.load(path / "model.zip", env=venv, device=device)
+    model.load_replay_buffer(path / "replay.pkl")
+    for i, k in enumerate(state.pop("next_episode")):
+        venv.set_attr("next_episode", k, indices=i)
+    _restore_rng_states(model, state.pop("rng"))
+    return model, state
+
+
+def _check_run(config: ProtocolConfig, emb: Embodiment, seed: int, frame_size: int) -> None:
+    if not isinstance(seed, int) or not 0 <= seed < MAX_SEED:
+        raise ValueError(f"seed must be an int in [0, {MAX_SEED}), got {seed!r}")
+    block = config.n_envs * emb.max_episode_steps
+    if config.checkpoint_every % block:
+        raise ValueError(
+            f"checkpoint_every ({config.checkpoint_every}) must be a multiple of n_envs x the {emb.name} episode "
+            f"length ({block}): checkpoints are taken at episode boundaries"
+        )
+    if config.total_steps // emb.max_episode_steps + config.n_envs > SEED_BLOCK:
+        raise ValueError(f"more than {SEED_BLOCK} training episodes would overlap the next seed's layouts")
+    if not isinstance(frame_size, int) or frame_size < 8:
+        raise ValueError(f"frame_size must be an int >= 8, got {frame_size!r}")
+
+
+def _device(device: str) -> str:
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return device
+
+
+def run(
+    method: str,
+    reward: RewardFn | None = None,
+    *,
+    config: ProtocolConfig,
+    out_dir: str | os.PathLike,
+    embodiment: str = "mediumstick",
+    seed: int = 0,
+    frame_size: int = 112,
+    dataset_id: str | None = None,
+    labels: Sequence[LabelsUsed] = (),
+    metrics_episodes: Sequence[Episode] | None = None,
+    device: str = "auto",
+    overwrite: bool = False,
+    progress: bool = True,
+    on_step: Callable[[int], None] | None = None,
+) -> Result:
+    """Train SAC on ``embodiment`` with ``reward``, evaluate it with the ground truth, write ``out_dir/result.json``.
+
+    Args:
+        method: the method's name, recorded in the result (e.g. ``"gt_sac"``, ``"xirl"``).
+        reward: ``None`` for the ground truth, else frames ``(N, frame_size, frame_size, 3)``
+            uint8 -> rewards ``(N,)``, applied to post-step frames.
+        config: the protocol config (``config_for("quick")``, ``config_for("paper", embodiment)``).
+        out_dir: the run's folder; rerunning with the same folder resumes a killed run.
+        embodiment: the held-out embodiment the policy is trained on.
+        seed: run seed in ``[0, MAX_SEED)``.
+        frame_size: pixels of the frames the reward sees.
+        dataset_id: the dataset the reward was learned from (``None`` for the ground truth).
+        labels: the labels the method consumed.
+        metrics_episodes: episodes to score the reward on before training (the held-out
+            embodiment's test demos), stored as ``reward_metrics``; learned rewards only.
+        device: torch device, ``"auto"`` = CUDA if available.
+        overwrite: replace a finished result and discard checkpoints in ``out_dir``.
+        progress: show a progress bar with the latest evaluation.
+        on_step: called with the env steps so far after every vector step (tests use it to
+            simulate a crash).
+    """
+    emb = get_embodiment(embodiment)
+    _check_run(config, emb, seed, frame_size)
+    if metrics_episodes is not None and reward is None:
+        raise ValueError("metrics_episodes scores a learned reward; the ground truth has none to score")
+    out = Path(out_dir)
+    result_path, ckpt_dir = out / RESULT_FILE, out / CHECKPOINTS
+    if overwrite:
+        shutil.rmtree(ckpt_dir, ignore_errors=True)
+        shutil.rmtree(out / "tb", ignore_errors=True)
+    else:
+        results.check_writable(result_path)
+    device = _device(device)
+    identity = {
+        "method": method,
+        "config": config.to_dict(),
+        "embodiment": emb.name,
+        "seed": seed,
+        "reward_kind": "ground_truth" if reward is None else "learned",
+        "frame_size": None if reward is None else frame_size,
+    }
+    venv = make_training_env(emb.name, config, seed, reward, frame_size)
+    resumed = _load_checkpoint(ckpt_dir, identity, venv, device)
+    if resumed is None:
+        model = _new_model(config, venv, seed, device)
+        metrics = None if metrics_episodes is None else reward_metrics(reward, metrics_episodes, size=frame_size)
+        state: dict[str, Any] = {
+            "identity": identity,
+            "curve": [],
+            "wall_time_s": 0.0,
+            "resumed_at": [],
+            "reward_metrics": metrics,
+        }
+    else:
+        model, state = resumed
+        state["resumed_at"].append(model.num_timesteps)
+    evaluator = _Evaluator(emb.name, config.eval_episodes, config.frame_stack)
+    writer = _summary_writer(out / "tb", purge_step=model.num_timesteps if resumed else None)
+    model.set_logger(Logger(None, [_Scalars(writer)] if writer is not None else []))
+    git_commit, git_dirty = results.git_state()
+    hardware = results.hardware_info(device)
+    started, wall_before = time.perf_counter(), state["wall_time_s"]
+
+    def result(status: str) -> Result:
+        return Result(
+            method=method,
+            config=config.to_dict(),
+            embodiment=emb.name,
+            seed=seed,
+            reward_kind=identity["reward_kind"],
+            frame_size=identity["frame_size"],
+            curve=tuple(state["curve"]),
+            wall_time_s=wall_before + time.perf_counter() - started,
+            hardware=hardware,
+            status=status,
+            dataset_id=dataset_id,
+            labels=tuple(labels),
+            reward_metrics=state["reward_metrics"],
+            resumed_at=tuple(state["resumed_at"]),
+            git_commit=git_commit,
+            git_dirty=git_dirty,
+        )
+
+    def evaluate() -> None:
+        point = evaluator(lambda obs: model.predict(obs, deterministic=True)[0], model.num_timesteps)
+        state["curve"].append(point)
+        bar.set_postfix(eval_score=f"{point.eval_score:.3f}", eval_return=f"{point.eval_return:.1f}")
+        if writer is not None:
+            writer.add_scalar("charts/eval_score", point.eval_score, point.step)
+            writer.add_scalar("charts/eval_return", point.eval_return, point.step)
+
+    desc = f"{method} {emb.name} seed {seed}"
+    try:
+        with tqdm(
+            total=config.total_steps, initial=model.num_timesteps, desc=desc, unit="step", disable=not progress
+        ) as bar:
+            callback = _Progress(bar, writer, config.n_envs, on_step)
+            if not state["curve"]:
+                evaluate()
+            while model.num_timesteps < config.total_steps:
+                model.learn(config.eval_every, callback=callback, log_interval=1, reset_num_timesteps=False)
+                evaluate()
+                if model.num_timesteps % config.checkpoint_every == 0 and model.num_timesteps < config.total_steps:
+                    state["wall_time_s"] = wall_before + time.perf_counter() - started
+                    _save_checkpoint(ckpt_dir, model, venv, state)
+                    results.write_result(result("running"), result_path, overwrite=overwrite)
+    finally:
+        if writer is not None:
+            writer.close()
+        evaluator.close()
+        venv.close()
+    final = result("finished")
+    model.save(out / "model.zip")
+    results.write_result(final, result_path, overwrite=overwrite)
+    shutil.rmtree(ckpt_dir, ignore_errors=True)
+    return final
+
+
+def random_policy_reference(
+    embodiment: str = "mediumstick", episodes: int = 50, seed: int = 0, frame_stack: int = 3
+) -> EvalPoint:
+    """The uniform-random policy on the protocol's evaluation episodes: ``R_random`` of normalised scores.
+
+    Actions are uniform in ``[-1, 1]`` from ``numpy.random.default_rng(seed)``; ``step`` is 0.
+    """
+    emb = get_embodiment(embodiment)
+    rng = np.random.default_rng(seed)
+    evaluator = _Evaluator(emb.name, episodes, frame_stack)
+    try:
+        return evaluator(lambda obs: rng.uniform(-1.0, 1.0, (len(obs), emb.action_dim)).astype(np.float32), 0)
+    finally:
+        evaluator.close()
+
+
+def run_random_policy(
+    config: ProtocolConfig,
+    out_dir: str | os.PathLike,
+    embodiment: str = "mediumstick",
+    seed: int = 0,
+    overwrite: bool = False,
+) -> Result:
+    """Evaluate the random policy on ``config``'s evaluation episodes; write ``out_dir/result.json`` (``random``)."""
+    path = Path(out_dir) / RESULT_FILE
+    if not overwrite:
+        results.check_writable(path)
+    started = time.perf_counter()
+    point = random_policy_reference(embodiment, config.eval_episodes, seed, config.frame_stack)
+    git_commit, git_dirty = results.git_state()
+    result = Result(
+        method="random",
+        config=config.to_dict(),
+        embodiment=get_embodiment(embodiment).name,
+        seed=seed,
+        reward_kind="none",
+        frame_size=None,
+        curve=(point,),
+        wall_time_s=time.perf_counter() - started,
+        hardware=results.hardware_info("cpu"),
+        git_commit=git_commit,
+        git_dirty=git_dirty,
+    )
+    results.write_result(result, path, overwrite=overwrite)
+    return result

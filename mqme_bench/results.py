@@ -1,0 +1,471 @@
+"""Results files: one versioned JSON document per (method, config, held-out embodiment, seed) run.
+
+Every write and every read validates the document against ``SCHEMA_VERSION`` and raises a
+``ResultsError`` that lists each problem by its path (``curve[3].eval_score: ...``). Writes
+are atomic (a temporary file beside the target, then ``os.replace``), so a reader never sees
+half a file, and a finished result is never replaced unless ``overwrite=True``. The JSON is
+strict: no NaN or Infinity (undefined metrics are ``null``).
+
+Schema, version 1 (all keys required, no others):
+
+| key | type | content |
+|---|---|---|
+| ``schema_version`` | int | 1 |
+| ``status`` | ``"running"`` / ``"finished"`` | a running file is rewritten at each checkpoint |
+| ``method`` | str | e.g. ``"gt_sac"``, ``"xirl"``, ``"random"`` |
+| ``config`` | object | the protocol config: ``name`` plus every field (numbers, strings, bools, lists) |
+| ``embodiment`` | str | the held-out embodiment the policy was trained on |
+| ``seed`` | int | the run's seed |
+| ``reward`` | object | ``kind`` (``"ground_truth"``, ``"learned"``, ``"none"``), ``frame_size`` (int or null) |
+| ``dataset`` | object or null | ``id`` and ``version`` of the dataset the reward was learned from |
+| ``labels`` | list | per kind of label consumed: ``type``, ``count``, ``params`` |
+| ``package_version`` | str | ``mqme_bench.__version__`` |
+| ``git_commit`` | str or null | the checkout's commit, if it is a git checkout |
+| ``git_dirty`` | bool or null | whether the checkout had uncommitted changes |
+| ``curve`` | list | ``step`` (env steps, strictly increasing), ``eval_score``, ``eval_return`` (below) |
+| ``final`` | object or null | the last curve point; required when finished |
+| ``reward_metrics`` | object or null | ``metrics.RewardMetrics`` fields |
+| ``wall_time_s`` | number | seconds of training and evaluation, summed over resumed segments |
+| ``resumed_at`` | list of int | steps at which the run was resumed from a checkpoint |
+| ``hardware`` | object | ``platform``, ``python``, ``cpu``, ``cpu_count``, ``device``, ``gpu``, ``torch`` |
+| ``created`` | str | ISO 8601 time of writing, UTC |
+
+``eval_score`` is the mean over evaluation episodes of the final fraction of blocks in the goal
+(X-MAGICAL's ``eval_score``, in [0, 1]); ``eval_return`` the mean ground-truth return.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import re
+import subprocess
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field, fields
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+
+import mqme_bench
+from mqme_bench.data.cards import ID_PATTERN
+from mqme_bench.envs.embodiments import EMBODIMENTS
+from mqme_bench.metrics import RewardMetrics
+
+SCHEMA_VERSION: Final = 1
+STATUSES: Final = ("running", "finished")
+REWARD_KINDS: Final = ("ground_truth", "learned", "none")
+NAME_PATTERN: Final = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+HARDWARE_KEYS: Final = ("platform", "python", "cpu", "cpu_count", "device", "gpu", "torch")
+TOP_KEYS: Final = (
+    "schema_version",
+    "status",
+    "method",
+    "config",
+    "embodiment",
+    "seed",
+    "reward",
+    "dataset",
+    "labels",
+    "package_version",
+    "git_commit",
+    "git_dirty",
+    "curve",
+    "final",
+    "reward_metrics",
+    "wall_time_s",
+    "resumed_at",
+    "hardware",
+    "created",
+)
+
+
+class ResultsError(ValueError):
+    """A results document does not match the schema; the message lists every problem."""
+
+
+@dataclass(frozen=True)
+class EvalPoint:
+    """One evaluation: ``step`` env steps into training, ``eval_score`` in [0, 1], ``eval_return`` >= 0."""
+
+    step: int
+    eval_score: float
+    eval_return: float
+
+
+@dataclass(frozen=True)
+class LabelsUsed:
+    """One kind of label a method consumed: ``type`` (e.g. ``"preferences"``), how many, and the labeler's params."""
+
+    type: str
+    count: int
+    params: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, type: str, labels: Any) -> LabelsUsed:
+        """From a labeler's output (anything with ``len()`` and ``params``); non-finite floats become strings."""
+        return cls(type=type, count=len(labels), params=jsonable(labels.params))
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` as strict JSON data: tuples -> lists, numpy scalars -> Python, inf/nan -> ``"inf"``/``"nan"``."""
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    return value
+
+
+@dataclass(frozen=True)
+class Result:
+    """A run's result; ``to_dict()`` is the JSON document described in the module docstring."""
+
+    method: str
+    config: dict[str, Any]
+    embodiment: str
+    seed: int
+    reward_kind: str
+    frame_size: int | None
+    curve: tuple[EvalPoint, ...]
+    wall_time_s: float
+    hardware: dict[str, Any]
+    status: str = "finished"
+    dataset_id: str | None = None
+    labels: tuple[LabelsUsed, ...] = ()
+    reward_metrics: RewardMetrics | None = None
+    resumed_at: tuple[int, ...] = ()
+    package_version: str = mqme_bench.__version__
+    git_commit: str | None = None
+    git_dirty: bool | None = None
+    created: str = ""
+
+    @property
+    def final(self) -> EvalPoint | None:
+        return self.curve[-1] if self.curve else None
+
+    def to_dict(self) -> dict[str, Any]:
+        final = self.final
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "status": self.status,
+            "method": self.method,
+            "config": jsonable(self.config),
+            "embodiment": self.embodiment,
+            "seed": self.seed,
+            "reward": {"kind": self.reward_kind, "frame_size": self.frame_size},
+            "dataset": self._dataset(),
+            "labels": [jsonable(asdict(lb)) for lb in self.labels],
+            "package_version": self.package_version,
+            "git_commit": self.git_commit,
+            "git_dirty": self.git_dirty,
+            "curve": [asdict(p) for p in self.curve],
+            "final": None if final is None else asdict(final),
+            "reward_metrics": None if self.reward_metrics is None else asdict(self.reward_metrics),
+            "wall_time_s": self.wall_time_s,
+            "resumed_at": list(self.resumed_at),
+            "hardware": jsonable(self.hardware),
+            "created": self.created or datetime.now(UTC).isoformat(timespec="seconds"),
+        }
+
+    def _dataset(self) -> dict[str, Any] | None:
+        return None if self.dataset_id is None else {"id": self.dataset_id, "version": _version(self.dataset_id)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "result") -> Result:
+        """Validate ``data`` (``ResultsError`` naming ``source``) and build the result."""
+        validate(data, source)
+        metrics = data["reward_metrics"]
+        return cls(
+            method=data["method"],
+            config=dict(data["config"]),
+            embodiment=data["embodiment"],
+            seed=data["seed"],
+            reward_kind=data["reward"]["kind"],
+            frame_size=data["reward"]["frame_size"],
+            curve=tuple(EvalPoint(**p) for p in data["curve"]),
+            wall_time_s=float(data["wall_time_s"]),
+            hardware=dict(data["hardware"]),
+            status=data["status"],
+            dataset_id=None if data["dataset"] is None else data["dataset"]["id"],
+            labels=tuple(LabelsUsed(**lb) for lb in data["labels"]),
+            reward_metrics=None if metrics is None else RewardMetrics(**metrics),
+            resumed_at=tuple(data["resumed_at"]),
+            package_version=data["package_version"],
+            git_commit=data["git_commit"],
+            git_dirty=data["git_dirty"],
+            created=data["created"],
+        )
+
+
+def _version(dataset_id: str) -> int:
+    return int(dataset_id.rsplit("-v", 1)[1])
+
+
+# ---- validation ------------------------------------------------------------------------------
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_num(v: Any) -> bool:
+    return (_is_int(v) or isinstance(v, float)) and math.isfinite(v)
+
+
+def _is_json_data(v: Any) -> bool:
+    if isinstance(v, Mapping):
+        return all(isinstance(k, str) and _is_json_data(x) for k, x in v.items())
+    if isinstance(v, list):
+        return all(_is_json_data(x) for x in v)
+    return v is None or isinstance(v, (str, bool)) or _is_num(v)
+
+
+class _Checker:
+    """Collects problems as ``path: message`` lines."""
+
+    def __init__(self) -> None:
+        self.problems: list[str] = []
+
+    def fail(self, path: str, message: str) -> None:
+        self.problems.append(f"{path}: {message}")
+
+    def keys(self, obj: Any, path: str, required: Sequence[str]) -> bool:
+        if not isinstance(obj, Mapping):
+            self.fail(path, f"must be an object, got {type(obj).__name__}")
+            return False
+        missing = [k for k in required if k not in obj]
+        unknown = sorted(k for k in obj if k not in required)
+        if missing:
+            self.fail(path, f"missing key(s) {missing}")
+        if unknown:
+            self.fail(path, f"unknown key(s) {unknown}")
+        return not missing
+
+    def check(self, ok: bool, path: str, want: str, value: Any) -> bool:
+        if not ok:
+            self.fail(path, f"must be {want}, got {value!r}")
+        return ok
+
+
+def _check_curve(c: _Checker, curve: Any) -> None:
+    if not c.check(isinstance(curve, list), "curve", "a list", curve):
+        return
+    last = -1
+    for k, point in enumerate(curve):
+        path = f"curve[{k}]"
+        if not c.keys(point, path, ("step", "eval_score", "eval_return")):
+            continue
+        step, score, ret = point["step"], point["eval_score"], point["eval_return"]
+        if c.check(_is_int(step) and step >= 0, f"{path}.step", "an int >= 0", step):
+            c.check(step > last, f"{path}.step", f"greater than the previous step {last}", step)
+            last = step
+        c.check(_is_num(score) and 0 <= score <= 1, f"{path}.eval_score", "a number in [0, 1]", score)
+        c.check(_is_num(ret) and ret >= 0, f"{path}.eval_return", "a number >= 0", ret)
+
+
+def _check_metrics(c: _Checker, metrics: Any) -> None:
+    names = [f.name for f in fields(RewardMetrics)]
+    if metrics is None or not c.keys(metrics, "reward_metrics", names):
+        return
+    bounds = {"kendall_tau": (-1, 1), "pairwise_accuracy": (0, 1), "progress_correlation": (-1, 1)}
+    for name in names:
+        v, path = metrics[name], f"reward_metrics.{name}"
+        if name in bounds:
+            lo, hi = bounds[name]
+            c.check(v is None or (_is_num(v) and lo <= v <= hi), path, f"null or a number in [{lo}, {hi}]", v)
+        else:
+            c.check(_is_int(v) and v >= 0, path, "an int >= 0", v)
+
+
+def validate(data: Any, source: str = "result") -> None:
+    """Check ``data`` against schema version ``SCHEMA_VERSION``; ``ResultsError`` listing every problem."""
+    c = _Checker()
+    if not isinstance(data, Mapping):
+        raise ResultsError(f"{source}: a result must be a JSON object, got {type(data).__name__}")
+    version = data.get("schema_version")
+    if version != SCHEMA_VERSION:
+        raise ResultsError(
+            f"{source}: schema_version is {version!r}; this mqme-bench {mqme_bench.__version__} reads {SCHEMA_VERSION}"
+        )
+    complete = c.keys(data, "(top level)", TOP_KEYS)
+    get = data.get
+    c.check(get("status") in STATUSES, "status", f"one of {list(STATUSES)}", get("status"))
+    method = get("method")
+    c.check(isinstance(method, str) and bool(NAME_PATTERN.match(method)), "method", "a name like 'gt_sac'", method)
+    config = get("config")
+    if c.check(isinstance(config, Mapping), "config", "an object", config):
+        name = config.get("name")
+        c.check(isinstance(name, str) and bool(NAME_PATTERN.match(name)), "config.name", "a name like 'quick'", name)
+        for k, v in config.items():
+            c.check(_is_json_data(v) and not isinstance(v, Mapping), f"config.{k}", "a JSON scalar or list", v)
+    emb = get("embodiment")
+    c.check(emb in EMBODIMENTS, "embodiment", f"one of {sorted(EMBODIMENTS)}", emb)
+    c.check(_is_int(get("seed")) and get("seed") >= 0, "seed", "an int >= 0", get("seed"))
+    reward = get("reward")
+    if c.keys(reward, "reward", ("kind", "frame_size")):
+        c.check(reward["kind"] in REWARD_KINDS, "reward.kind", f"one of {list(REWARD_KINDS)}", reward["kind"])
+        size = reward["frame_size"]
+        c.check(size is None or (_is_int(size) and size >= 8), "reward.frame_size", "null or an int >= 8", size)
+    dataset = get("dataset")
+    if dataset is not None and c.keys(dataset, "dataset", ("id", "version")):
+        ds_id = dataset["id"]
+        if c.check(isinstance(ds_id, str) and bool(ID_PATTERN.match(ds_id)), "dataset.id", "an id like 'x-v0'", ds_id):
+            want = _version(ds_id)
+            c.check(dataset["version"] == want, "dataset.version", f"{want} (the id's version)", dataset["version"])
+    labels = get("labels")
+    if c.check(isinstance(labels, list), "labels", "a list", labels):
+        for k, lb in enumerate(labels):
+            if c.keys(lb, f"labels[{k}]", ("type", "count", "params")):
+                c.check(isinstance(lb["type"], str) and lb["type"] != "", f"labels[{k}].type", "a string", lb["type"])
+                c.check(_is_int(lb["count"]) and lb["count"] >= 0, f"labels[{k}].count", "an int >= 0", lb["count"])
+                c.check(isinstance(lb["params"], Mapping), f"labels[{k}].params", "an object", lb["params"])
+                c.check(_is_json_data(lb["params"]), f"labels[{k}].params", "strict JSON data", lb["params"])
+    c.check(isinstance(get("package_version"), str), "package_version", "a string", get("package_version"))
+    commit = get("git_commit")
+    c.check(commit is None or bool(re.fullmatch(r"[0-9a-f]{40}", str(commit))), "git_commit", "null or a sha", commit)
+    c.check(get("git_dirty") in (None, True, False), "git_dirty", "null or a bool", get("git_dirty"))
+    _check_curve(c, get("curve"))
+    curve, final = get("curve"), get("final")
+    last = curve[-1] if isinstance(curve, list) and curve else None
+    if get("status") == "finished" and not (isinstance(curve, list) and curve):
+        c.fail("curve", "a finished result needs at least one evaluation")
+    c.check(final == last, "final", f"the last curve point {last!r}", final)
+    _check_metrics(c, get("reward_metrics"))
+    wall = get("wall_time_s")
+    c.check(_is_num(wall) and wall >= 0, "wall_time_s", "a number >= 0", wall)
+    resumed = get("resumed_at")
+    ok = isinstance(resumed, list) and all(_is_int(s) and s >= 0 for s in resumed)
+    c.check(ok, "resumed_at", "a list of ints >= 0", resumed)
+    hardware = get("hardware")
+    if c.keys(hardware, "hardware", HARDWARE_KEYS):
+        c.check(_is_json_data(hardware), "hardware", "strict JSON data", hardware)
+    created = get("created")
+    try:
+        datetime.fromisoformat(created)
+    except (TypeError, ValueError):
+        c.fail("created", f"must be an ISO 8601 time, got {created!r}")
+    if c.problems or not complete:
+        raise ResultsError(f"{source} is not a valid result (schema {SCHEMA_VERSION}):\n  " + "\n  ".join(c.problems))
+
+
+# ---- reading and writing ---------------------------------------------------------------------
+
+
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not valid JSON")
+
+
+def read_result(path: str | os.PathLike) -> Result:
+    """Read and validate a results file; ``ResultsError`` (with the path) if it is not valid."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(), parse_constant=_reject_constant)
+    except ValueError as err:
+        raise ResultsError(f"{path} is not valid JSON: {err}") from err
+    return Result.from_dict(data, str(path))
+
+
+def write_result(result: Result, path: str | os.PathLike, overwrite: bool = False) -> Path:
+    """Validate ``result`` and write it to ``path`` atomically; returns the path.
+
+    ``FileExistsError`` if ``path`` holds a finished result (or anything that is not a valid
+    result) and ``overwrite`` is false; a running result is replaced. One writer per path.
+    """
+    path = Path(path)
+    data = result.to_dict()
+    validate(data, f"result for {path}")
+    if not overwrite:
+        check_writable(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps(data, indent=2, allow_nan=False) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def check_writable(path: str | os.PathLike) -> None:
+    """``FileExistsError`` unless ``path`` is absent or holds a running result (call before a long run)."""
+    path = Path(path)
+    if not path.exists():
+        return
+    try:
+        status = read_result(path).status
+    except ResultsError as err:
+        raise FileExistsError(f"{path} exists and is not a valid result; remove it or pass overwrite=True") from err
+    if status == "finished":
+        raise FileExistsError(f"{path} holds a finished result; pass overwrite=True to replace it")
+
+
+# ---- provenance ------------------------------------------------------------------------------
+
+
+def git_state(where: str | os.PathLike | None = None) -> tuple[str | None, bool | None]:
+    """(commit, dirty) of the git checkout holding ``where`` (default: this package); (None, None) if none."""
+    cwd = Path(where) if where is not None else Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True, timeout=10
+        ).stdout.strip()
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=cwd,
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=10,
+        ).stdout
+    except (OSError, subprocess.SubprocessError):
+        return None, None
+    return commit, bool(status.strip())
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def hardware_info(device: str = "cpu") -> dict[str, Any]:
+    """What ran a job: OS, Python, CPU model and usable cores, torch device and GPU name (torch optional)."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cores = os.cpu_count() or 0
+    info: dict[str, Any] = {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "cpu": _cpu_name(),
+        "cpu_count": cores,
+        "device": device,
+        "gpu": None,
+        "torch": None,
+    }
+    try:
+        import torch
+    except ImportError:
+        return info
+    info["torch"] = torch.__version__
+    if device.startswith("cuda") and torch.cuda.is_available():
+        info["gpu"] = torch.cuda.get_device_name(torch.device(device))
+    return info
