@@ -105,10 +105,13 @@ class LabelsUsed:
     count: int
     params: dict[str, Any] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "params", jsonable(self.params))  # non-finite floats become strings
+
     @classmethod
     def of(cls, type: str, labels: Any) -> LabelsUsed:
-        """From a labeler's output (anything with ``len()`` and ``params``); non-finite floats become strings."""
-        return cls(type=type, count=len(labels), params=jsonable(labels.params))
+        """From a labeler's output: anything with ``len()`` and ``params``."""
+        return cls(type=type, count=len(labels), params=labels.params)
 
 
 def jsonable(value: Any) -> Any:
@@ -147,7 +150,14 @@ class Result:
     package_version: str = mqme_bench.__version__
     git_commit: str | None = None
     git_dirty: bool | None = None
-    created: str = ""
+    created: str = ""  # ISO 8601; empty = now
+
+    def __post_init__(self) -> None:
+        # Hold exactly what the JSON holds, so a result equals itself read back.
+        object.__setattr__(self, "config", jsonable(self.config))
+        object.__setattr__(self, "hardware", jsonable(self.hardware))
+        if not self.created:
+            object.__setattr__(self, "created", datetime.now(UTC).isoformat(timespec="seconds"))
 
     @property
     def final(self) -> EvalPoint | None:
@@ -159,7 +169,7 @@ class Result:
             "schema_version": SCHEMA_VERSION,
             "status": self.status,
             "method": self.method,
-            "config": jsonable(self.config),
+            "config": self.config,
             "embodiment": self.embodiment,
             "seed": self.seed,
             "reward": {"kind": self.reward_kind, "frame_size": self.frame_size},
@@ -173,8 +183,8 @@ class Result:
             "reward_metrics": None if self.reward_metrics is None else asdict(self.reward_metrics),
             "wall_time_s": self.wall_time_s,
             "resumed_at": list(self.resumed_at),
-            "hardware": jsonable(self.hardware),
-            "created": self.created or datetime.now(UTC).isoformat(timespec="seconds"),
+            "hardware": self.hardware,
+            "created": self.created,
         }
 
     def _dataset(self) -> dict[str, Any] | None:

@@ -95,8 +95,9 @@ class World:
             hull = g.regular_polygon_vertices(5, g.STAR_OUTER) if shape == "star" else geo.parts[0]
             body = pm.Body(g.DEBRIS_MASS, pm.moment_for_poly(g.DEBRIS_MASS, [tuple(v) for v in hull]))
             shapes = [pm.Poly(body, [tuple(v) for v in part]) for part in geo.parts]
-            for s in shapes if shape == "star" else ():  # a star's convex parts must not collide with each other
-                s.filter = pm.ShapeFilter(group=STAR_GROUP_BASE + index)
+            if shape == "star":  # a star's convex parts must not collide with each other
+                for s in shapes:
+                    s.filter = pm.ShapeFilter(group=STAR_GROUP_BASE + index)
         body.position = xy
         body.angle = 0.0
         for s in shapes:
