@@ -23,9 +23,10 @@ each checkpoint), ``model.zip`` (the final policy), ``tb/`` (TensorBoard: ``char
 ``losses/alpha``, ``losses/alpha_loss``) and, while running, ``checkpoints/``. Checkpoints are
 taken after an evaluation at episode boundaries (SB3 model with optimisers, replay buffer, RNG
 states, curve so far). Run the same call again after a crash and it resumes from the last one,
-reproducing the uninterrupted run exactly on the same machine; a checkpoint that cannot be read is
-discarded and the run restarts cleanly. A finished result is never overwritten unless
-``overwrite=True``. The reward callable must be deterministic and stateless across calls.
+reproducing the uninterrupted run exactly on the same CPU machine (CUDA kernels need not repeat
+bit for bit); a checkpoint that cannot be read is discarded and the run restarts cleanly. A
+finished result is never overwritten unless ``overwrite=True``. The reward callable must be
+deterministic and stateless across calls.
 """
 
 from __future__ import annotations
@@ -484,22 +485,28 @@ def _load_checkpoint(
         path = folder / (folder / _LATEST).read_text().strip()
         with open(path / "state.pkl", "rb") as f:
             state = pickle.load(f)
-        identical = state["identity"] == identity
-    except (OSError, pickle.UnpicklingError, EOFError, KeyError) as err:
-        warnings.warn(f"discarding the unreadable checkpoint in {folder} ({err!r}); starting over", stacklevel=3)
-        shutil.rmtree(folder)
-        return None
-    if not identical:
+        theirs = state["identity"]
+    except (OSError, pickle.UnpicklingError, EOFError, KeyError, TypeError) as err:
+        return _discard(folder, err)
+    if theirs != identity:
         raise ValueError(
-            f"{folder} holds a checkpoint of a different run ({state['identity']}); "
-            f"use another out_dir, or overwrite=True to discard it"
+            f"{folder} holds a checkpoint of a different run ({theirs}); use another out_dir, "
+            f"or overwrite=True to discard it"
         )
-    model = _SAC.load(path / "model.zip", env=venv, device=device)
-    model.load_replay_buffer(path / "replay.pkl")
+    try:
+        model = _SAC.load(path / "model.zip", env=venv, device=device)
+        model.load_replay_buffer(path / "replay.pkl")
+    except Exception as err:  # SB3 raises many kinds on a damaged file; any of them means "start over"
+        return _discard(folder, err)
     for i, k in enumerate(state.pop("next_episode")):
         venv.set_attr("next_episode", k, indices=i)
     _restore_rng_states(model, state.pop("rng"))
     return model, state
+
+
+def _discard(folder: Path, err: BaseException) -> None:
+    warnings.warn(f"discarding the unreadable checkpoint in {folder} ({err!r}); starting over", stacklevel=4)
+    shutil.rmtree(folder)
 
 
 def _check_run(config: ProtocolConfig, emb: Embodiment, seed: int, frame_size: int) -> None:
@@ -572,6 +579,7 @@ def run(
         shutil.rmtree(out / "tb", ignore_errors=True)
     else:
         results.check_writable(result_path)
+    started = time.perf_counter()
     device = _device(device)
     identity = {
         "method": method,
@@ -601,7 +609,7 @@ def run(
     model.set_logger(Logger(None, [_Scalars(writer)] if writer is not None else []))
     git_commit, git_dirty = results.git_state()
     hardware = results.hardware_info(device)
-    started, wall_before = time.perf_counter(), state["wall_time_s"]
+    wall_before = state["wall_time_s"]
 
     def result(status: str) -> Result:
         return Result(

@@ -27,7 +27,8 @@ Schema, version 1 (all keys required, no others):
 | ``reward_metrics`` | object or null | ``metrics.RewardMetrics`` fields |
 | ``wall_time_s`` | number | seconds of training and evaluation, summed over resumed segments |
 | ``resumed_at`` | list of int | steps at which the run was resumed from a checkpoint |
-| ``hardware`` | object | ``platform``, ``python``, ``cpu``, ``cpu_count``, ``device``, ``gpu``, ``torch`` |
+| ``hardware`` | object | ``platform``, ``python``, ``cpu``, ``cpu_count``, ``device``, ``gpu``, ``torch``, |
+| | | ``torch_threads`` (``HARDWARE_KEYS``) |
 | ``created`` | str | ISO 8601 time of writing, UTC |
 
 ``eval_score`` is the mean over evaluation episodes of the final fraction of blocks in the goal
@@ -60,7 +61,7 @@ SCHEMA_VERSION: Final = 1
 STATUSES: Final = ("running", "finished")
 REWARD_KINDS: Final = ("ground_truth", "learned", "none")
 NAME_PATTERN: Final = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
-HARDWARE_KEYS: Final = ("platform", "python", "cpu", "cpu_count", "device", "gpu", "torch")
+HARDWARE_KEYS: Final = ("platform", "python", "cpu", "cpu_count", "device", "gpu", "torch", "torch_threads")
 TOP_KEYS: Final = (
     "schema_version",
     "status",
@@ -457,7 +458,10 @@ def _cpu_name() -> str:
 
 
 def hardware_info(device: str = "cpu") -> dict[str, Any]:
-    """What ran a job: OS, Python, CPU model and usable cores, torch device and GPU name (torch optional)."""
+    """What ran a job: OS, Python, CPU model and usable cores, torch version and threads, device, GPU.
+
+    torch is optional: without it ``torch`` and ``torch_threads`` are null.
+    """
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:
@@ -470,12 +474,13 @@ def hardware_info(device: str = "cpu") -> dict[str, Any]:
         "device": device,
         "gpu": None,
         "torch": None,
+        "torch_threads": None,
     }
     try:
         import torch
     except ImportError:
         return info
-    info["torch"] = torch.__version__
+    info["torch"], info["torch_threads"] = torch.__version__, torch.get_num_threads()
     if device.startswith("cuda") and torch.cuda.is_available():
         info["gpu"] = torch.cuda.get_device_name(torch.device(device))
     return info

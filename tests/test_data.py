@@ -27,7 +27,7 @@ TINY = DatasetCard(
 def tiny(tmp_path_factory) -> tuple[DatasetCard, object]:
     """The tiny dataset, built once, with its manifest recorded in its card."""
     root = tmp_path_factory.mktemp("data")
-    folder = build(TINY, root=root, check=False, progress=False)
+    folder = build(TINY, root=root, check=False, progress=False, workers=1)
     card = DatasetCard(**{**TINY.__dict__, "manifest": manifest_of(folder, TINY)})
     return card, root
 
@@ -42,7 +42,7 @@ def test_shipped_cards_describe_the_papers_splits():
 
 def test_two_builds_give_the_same_manifest(tiny, tmp_path):
     card, _ = tiny
-    again = build(TINY, root=tmp_path, check=False, progress=False)
+    again = build(TINY, root=tmp_path, check=False, progress=False, workers=2)  # workers do not change bytes
     assert manifest_of(again, TINY) == card.manifest
 
 
@@ -68,7 +68,8 @@ def test_an_episode_replays_bit_for_bit_from_its_seed_and_actions(tiny):
     _, info = env.reset(seed=episode.seed)
     states = [info["world_state"]]
     for a in episode.actions:
-        states.append(env.step(a)[4]["world_state"])
+        info = env.step(a)[4]
+        states.append(info["world_state"])
     np.testing.assert_array_equal(np.array(states), episode.states)
     assert episode.final_blocks == info["blocks_in_goal"]
 

@@ -10,8 +10,12 @@ train before test; identical episodes are never kept twice. The same card gives 
 from __future__ import annotations
 
 import hashlib
+import os
 import shutil
 from collections.abc import Callable
+from contextlib import nullcontext
+from multiprocessing import get_context
+from multiprocessing.pool import Pool
 from pathlib import Path
 
 import gymnasium as gym
@@ -26,12 +30,12 @@ from mqme_bench.experts import make_expert
 
 SEED_STRIDE = 1_000_000
 MAX_ATTEMPTS_PER_EPISODE = 50  # give up (with a clear error) if a level stays out of reach
+CHUNK = 64  # candidate episodes simulated per round
 
 
-def play_episode(
-    embodiment: str, seed: int, noise: float, env: gym.Env
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def play_episode(embodiment: str, seed: int, noise: float, env_kwargs: dict | None = None) -> tuple:
     """One noisy-expert episode: (states (T+1, 20), actions (T, dim), rewards (T,), final blocks)."""
+    env = _env(embodiment, tuple(sorted((env_kwargs or {}).items())))
     expert = make_expert(embodiment)
     expert.reset()
     rng = np.random.default_rng([seed, 1])
@@ -51,12 +55,29 @@ def play_episode(
     return np.array(states), np.array(actions, np.float32), np.array(rewards, np.float64), int(info["blocks_in_goal"])
 
 
+_ENVS: dict[tuple, gym.Env] = {}
+
+
+def _env(embodiment: str, kwargs: tuple) -> gym.Env:
+    key = (embodiment, kwargs)
+    if key not in _ENVS:
+        _ENVS[key] = gym.make(get_embodiment(embodiment).env_id, **dict(kwargs))
+    return _ENVS[key]
+
+
+def _play(job: tuple[str, int, float, dict]) -> tuple:
+    return play_episode(*job)
+
+
 def generate_embodiment(
-    card: DatasetCard, embodiment: str, progress: Callable[[int], None] | None = None
+    card: DatasetCard, embodiment: str, pool: Pool | None = None, progress: Callable[[int], None] | None = None
 ) -> dict[str, list[Episode]]:
-    """All episodes of one embodiment, per split, in the card's order."""
+    """All episodes of one embodiment, per split, in the card's order.
+
+    Candidates are simulated in chunks (in parallel with a ``pool``) but accepted strictly in
+    episode order, so the result does not depend on the number of workers.
+    """
     index = card.embodiments.index(embodiment)
-    env = gym.make(get_embodiment(embodiment).env_id, **card.env_kwargs)
     need = {s: dict(card.per_level[s]) for s in SPLITS}
     kept: dict[str, list[Episode]] = {s: [] for s in SPLITS}
     seen: set[bytes] = set()
@@ -65,31 +86,47 @@ def generate_embodiment(
     while sum(len(v) for v in kept.values()) < total:
         if k > MAX_ATTEMPTS_PER_EPISODE * total:
             raise DatasetError(f"{card.id}/{embodiment}: levels still missing after {k} episodes: {need}")
-        seed = card.seed + SEED_STRIDE * index + k
-        noise = card.noise_levels[k % len(card.noise_levels)]
-        k += 1
-        states, actions, rewards, blocks = play_episode(embodiment, seed, noise, env)
-        split = next((s for s in SPLITS if need[s].get(blocks, 0) > 0), None)
-        digest = hashlib.sha256(states.tobytes()).digest()
-        if split is None or digest in seen:
-            continue
-        seen.add(digest)
-        need[split][blocks] -= 1
-        policy = "expert" if noise == 0 else "expert+eps"
-        kept[split].append(
-            Episode(card.id, embodiment, split, len(kept[split]), states, actions, rewards, blocks, noise, seed, policy)
-        )
-        if progress is not None:
-            progress(1)
+        jobs = [
+            (
+                embodiment,
+                card.seed + SEED_STRIDE * index + c,
+                card.noise_levels[c % len(card.noise_levels)],
+                card.env_kwargs,
+            )
+            for c in range(k, k + CHUNK)
+        ]
+        k += CHUNK
+        results = pool.map(_play, jobs) if pool is not None else [_play(j) for j in jobs]
+        for (_, seed, noise, _), (states, actions, rewards, blocks) in zip(jobs, results):
+            split = next((s for s in SPLITS if need[s].get(blocks, 0) > 0), None)
+            digest = hashlib.sha256(states.tobytes()).digest()
+            if split is None or digest in seen:
+                continue
+            seen.add(digest)
+            need[split][blocks] -= 1
+            policy = "expert" if noise == 0 else "expert+eps"
+            kept[split].append(
+                Episode(
+                    card.id, embodiment, split, len(kept[split]), states, actions, rewards, blocks, noise, seed, policy
+                )
+            )
+            if progress is not None:
+                progress(1)
     return kept
 
 
 def build(
-    dataset: str | DatasetCard, root: Path | None = None, force: bool = False, progress: bool = True, check: bool = True
+    dataset: str | DatasetCard,
+    root: Path | None = None,
+    force: bool = False,
+    progress: bool = True,
+    check: bool = True,
+    workers: int | None = None,
 ) -> Path:
     """Build a dataset into ``<root>/<id>`` (atomically: a temporary folder renamed at the end).
 
-    Returns the folder. An existing complete build is kept unless ``force``. The result must
+    Returns the folder. An existing complete build is kept unless ``force``. ``workers``
+    processes simulate candidate episodes (default: one per CPU); the bytes do not depend on it. The result must
     match the card's manifest; a mismatch raises ``DatasetError`` (and keeps the build aside
     for inspection as ``<id>.mismatch``).
     """
@@ -102,10 +139,14 @@ def build(
     tmp = root / f"{dataset_id}.partial"
     shutil.rmtree(tmp, ignore_errors=True)
     total = len(card.embodiments) * sum(card.episodes_per_split(s) for s in SPLITS)
-    with tqdm(total=total, desc=f"building {dataset_id}", unit="episode", disable=not progress) as bar:
+    n_workers = workers or os.cpu_count() or 1
+    with (
+        tqdm(total=total, desc=f"building {dataset_id}", unit="episode", disable=not progress) as bar,
+        get_context("fork").Pool(n_workers) if n_workers > 1 else nullcontext() as pool,
+    ):
         for emb in card.embodiments:
             bar.set_postfix(embodiment=emb)
-            for split, episodes in generate_embodiment(card, emb, bar.update).items():
+            for split, episodes in generate_embodiment(card, emb, pool, bar.update).items():
                 write_split(tmp / emb / split, episodes)
     manifest = manifest_of(tmp, card)
     if check and manifest != card.manifest:

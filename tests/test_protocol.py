@@ -1,0 +1,257 @@
+"""The evaluation protocol: configs, seeds, the post-step frame reward, tiny end-to-end runs, resume after a crash."""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from mqme_bench import protocol
+from mqme_bench.data.dataset import Episode
+from mqme_bench.envs.render import get_renderer
+from mqme_bench.protocol import PAPER, ProtocolConfig, config_for
+from mqme_bench.results import read_result
+
+TINY = replace(
+    PAPER,
+    name="tiny",
+    total_steps=200,
+    learning_starts=50,
+    buffer_size=1000,
+    batch_size=16,
+    hidden_sizes=(16, 16),
+    learning_rate=1e-3,
+    eval_every=100,
+    eval_episodes=2,
+    checkpoint_every=100,
+)
+SIZE = 16
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    """Tiny networks run fastest on one thread, and a second one stalls on a busy CPU."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+class Crash(RuntimeError):
+    """Stands in for a kill."""
+
+
+def crash_at(step: int):
+    def on_step(n: int) -> None:
+        if n >= step:
+            raise Crash(f"killed at step {n}")
+
+    return on_step
+
+
+def brightness(frames: np.ndarray) -> np.ndarray:
+    """A toy learned reward: mean pixel value of each frame, (N, H, W, 3) uint8 -> (N,)."""
+    return frames.reshape(len(frames), -1).mean(axis=1) / 255.0
+
+
+def test_the_paper_config_is_xirls_sac():
+    assert (PAPER.learning_starts, PAPER.buffer_size, PAPER.batch_size) == (5_000, 1_000_000, 1024)
+    assert PAPER.hidden_sizes == (1024, 1024) and PAPER.learning_rate == 1e-4 and PAPER.init_temperature == 0.1
+    assert (PAPER.tau, PAPER.target_update_interval, PAPER.gamma, PAPER.frame_stack) == (0.005, 2, 0.99, 3)
+    assert (PAPER.eval_every, PAPER.eval_episodes) == (5_000, 50)
+    steps = {e: config_for("paper", e).total_steps for e in ("mediumstick", "longstick", "shortstick", "gripper")}
+    assert steps == {"mediumstick": 250_000, "longstick": 75_000, "shortstick": 500_000, "gripper": 500_000}
+
+
+def test_overriding_a_config_renames_it():
+    assert config_for("quick", total_steps=None) is protocol.QUICK
+    custom = config_for("quick", total_steps=1000, eval_every=500, checkpoint_every=500)
+    assert custom.name == "quick-custom" and custom.total_steps == 1000
+    with pytest.raises(ValueError, match=r"unknown config field\(s\) \['steps'\]"):
+        config_for("quick", steps=10)
+    with pytest.raises(ValueError, match="unknown config 'fast'"):
+        config_for("fast")
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"total_steps": 0}, "total_steps must be an int >= 1"),
+        ({"learning_starts": -1}, "learning_starts must be an int >= 0"),
+        ({"hidden_sizes": ()}, "hidden_sizes must be a non-empty tuple"),
+        ({"gamma": 1.5}, r"gamma must lie in \(0, 1\]"),
+        ({"total_steps": 250}, r"total_steps \(250\) must be a multiple of eval_every \(100\)"),
+        ({"checkpoint_every": 150}, "checkpoint_every .* must be a multiple of eval_every"),
+        ({"n_envs": 3}, r"eval_every \(100\) must be a multiple of n_envs \(3\)"),
+        ({"batch_size": 2000}, "exceeds what the replay buffer can hold"),
+        ({"name": "my config"}, "config name 'my config'"),
+    ],
+)
+def test_bad_configs_are_rejected_by_name(changes, message):
+    with pytest.raises(ValueError, match=message):
+        replace(TINY, **changes)
+
+
+def test_a_config_survives_its_dict_form():
+    assert ProtocolConfig.from_dict(TINY.to_dict()) == TINY
+    with pytest.raises(ValueError, match=r"missing \['tau'\]"):
+        ProtocolConfig.from_dict({k: v for k, v in TINY.to_dict().items() if k != "tau"})
+
+
+def test_training_layouts_never_share_a_seed_with_evaluation_layouts():
+    last = protocol.training_seed(protocol.MAX_SEED - 1, 3, protocol.SEED_BLOCK // 4 - 1, 4)
+    assert last < protocol.EVAL_SEED_BASE
+    assert protocol.training_seed(1, 0, 0, 4) == protocol.training_seed(0, 3, protocol.SEED_BLOCK // 4 - 1, 4) + 1
+
+
+def test_evaluation_is_deterministic_and_the_random_policy_scores_near_zero():
+    a = protocol.random_policy_reference("longstick", episodes=3, seed=0)
+    assert a == protocol.random_policy_reference("longstick", episodes=3, seed=0)
+    assert a.step == 0 and 0.0 <= a.eval_score <= 1 / 3
+
+
+def test_the_learned_reward_is_the_reward_of_each_post_step_frame_batched_across_envs():
+    config = replace(TINY, n_envs=2, gradient_steps=2)
+    calls = []
+
+    def reward(frames):
+        calls.append(frames.shape)
+        return brightness(frames)
+
+    venv = protocol.make_training_env("longstick", config, seed=0, reward=reward, frame_size=SIZE)
+    rng = np.random.default_rng(0)
+    venv.reset()
+    calls.clear()
+    styles = venv.get_attr("style")
+    for _ in range(60):  # crosses the 50-step episode boundary: the reward must use the pre-reset state
+        _, rewards, _, infos = venv.step(rng.uniform(-1, 1, (2, 2)).astype(np.float32))
+        frames = np.stack([get_renderer(s, SIZE).render(i["world_state"]) for s, i in zip(styles, infos)])
+        np.testing.assert_allclose(rewards, brightness(frames), rtol=1e-6)
+    assert calls == [(2, SIZE, SIZE, 3)] * 60
+    venv.close()
+
+
+def test_training_episodes_follow_the_seed_schedule():
+    config = replace(TINY, n_envs=2, gradient_steps=2)
+    venv = protocol.make_training_env("longstick", config, seed=5)
+    first = venv.reset()
+    for _ in range(50):
+        obs, *_ = venv.step(np.zeros((2, 2), np.float32))
+    assert venv.get_attr("next_episode") == [2, 2]
+    env = protocol.make_env("longstick")
+    for i in range(2):
+        np.testing.assert_array_equal(first[i], env.reset(seed=protocol.training_seed(5, i, 0, 2))[0])
+        np.testing.assert_array_equal(obs[i], env.reset(seed=protocol.training_seed(5, i, 1, 2))[0])
+    venv.close()
+
+
+def _run(out: Path, reward=None, **kwargs):
+    kwargs.setdefault("config", TINY)
+    return protocol.run("test", reward, out_dir=out, embodiment="longstick", device="cpu", progress=False, **kwargs)
+
+
+def test_a_tiny_ground_truth_run_writes_a_valid_result_and_tensorboard_logs(tmp_path):
+    result = _run(tmp_path)
+    on_disk = read_result(tmp_path / "result.json")
+    assert on_disk == result
+    assert result.status == "finished" and result.reward_kind == "ground_truth" and result.frame_size is None
+    assert [p.step for p in result.curve] == [0, 100, 200]
+    assert ProtocolConfig.from_dict(result.config) == TINY
+    assert result.embodiment == "longstick" and result.resumed_at == ()
+    assert (tmp_path / "model.zip").is_file() and not (tmp_path / "checkpoints").exists()
+    accumulator = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
+    events = accumulator.EventAccumulator(str(tmp_path / "tb"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"charts/eval_score", "charts/eval_return", "charts/episodic_return", "charts/SPS"} <= tags
+    assert {"losses/actor_loss", "losses/critic_loss", "losses/alpha", "losses/alpha_loss"} <= tags
+
+
+def test_a_finished_result_is_not_overwritten_by_a_second_run(tmp_path):
+    _run(tmp_path, config=replace(TINY, total_steps=100))
+    with pytest.raises(FileExistsError, match="finished result"):
+        _run(tmp_path)
+
+
+def test_a_killed_run_resumes_from_its_checkpoint_and_matches_an_uninterrupted_run(tmp_path):
+    whole = _run(tmp_path / "whole")
+    with pytest.raises(Crash):
+        _run(tmp_path / "killed", on_step=crash_at(150))
+    partial = read_result(tmp_path / "killed" / "result.json")
+    assert partial.status == "running" and [p.step for p in partial.curve] == [0, 100]
+    assert (tmp_path / "killed" / "checkpoints" / "LATEST").read_text() == "step-0000000100"
+    resumed = _run(tmp_path / "killed")
+    assert resumed.resumed_at == (100,)
+    assert resumed.curve == whole.curve  # same evaluations, to the last bit
+
+
+@pytest.fixture(scope="module")
+def crashed(tmp_path_factory) -> Path:
+    """The folder of a TINY run killed at step 150, after its checkpoint at step 100."""
+    out = tmp_path_factory.mktemp("crashed")
+    with pytest.raises(Crash):
+        _run(out, on_step=crash_at(150))
+    return out
+
+
+@pytest.mark.parametrize("damaged", ["state.pkl", "model.zip", "replay.pkl"])
+def test_an_unreadable_checkpoint_restarts_the_run_cleanly(tmp_path, crashed, damaged):
+    shutil.copytree(crashed, tmp_path, dirs_exist_ok=True)
+    (tmp_path / "checkpoints" / "step-0000000100" / damaged).write_bytes(b"garbage")
+    with pytest.warns(UserWarning, match="discarding the unreadable checkpoint"):
+        result = _run(tmp_path)
+    assert result.resumed_at == () and [p.step for p in result.curve] == [0, 100, 200]
+
+
+def test_a_checkpoint_of_another_config_is_refused(tmp_path, crashed):
+    shutil.copytree(crashed, tmp_path, dirs_exist_ok=True)
+    with pytest.raises(ValueError, match="checkpoint of a different run"):
+        _run(tmp_path, config=replace(TINY, learning_rate=5e-4))
+
+
+def test_a_learned_reward_run_records_its_reward_metrics_and_provenance(tmp_path):
+    rng = np.random.default_rng(0)
+    env = protocol.make_env("longstick").unwrapped
+    episodes = []
+    for k in range(3):
+        _, info = env.reset(seed=k)
+        states, rewards = [info["world_state"]], []
+        for _ in range(50):
+            _, r, _, _, info = env.step(np.array([1.0, rng.uniform(-0.2, 0.2)], np.float32))
+            states.append(info["world_state"])
+            rewards.append(r)
+        episodes.append(
+            Episode(
+                dataset_id="toy-v0",
+                embodiment="longstick",
+                split="test",
+                episode_id=k,
+                states=np.array(states),
+                actions=np.zeros((50, 2), np.float32),
+                rewards=np.array(rewards),
+                final_blocks=info["blocks_in_goal"],
+                noise=0.0,
+                seed=k,
+                policy="forward",
+            )
+        )
+    config = replace(TINY, n_envs=2, gradient_steps=2)
+    result = _run(tmp_path, brightness, config=config, frame_size=SIZE, dataset_id="toy-v0", metrics_episodes=episodes)
+    assert result.reward_kind == "learned" and result.frame_size == SIZE
+    assert result.dataset_id == "toy-v0"
+    assert result.reward_metrics is not None and result.reward_metrics.n_episodes == 3
+    assert read_result(tmp_path / "result.json") == result
+
+
+def test_run_checks_its_arguments_before_training(tmp_path):
+    with pytest.raises(ValueError, match=r"multiple of n_envs x the longstick episode length \(100\)"):
+        _run(tmp_path, config=replace(TINY, n_envs=2, gradient_steps=2, eval_every=50, checkpoint_every=50))
+    with pytest.raises(ValueError, match=r"seed must be an int in \[0, 1000\)"):
+        _run(tmp_path, seed=1000)
+    with pytest.raises(ValueError, match="the ground truth has none to score"):
+        _run(tmp_path, metrics_episodes=[])
+    assert not tmp_path.joinpath("result.json").exists()
