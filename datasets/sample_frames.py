@@ -39,7 +39,7 @@ def main() -> None:
                 ax.set_xticks([])
                 ax.set_yticks([])
                 if r == 0:
-                    ax.set_title(f"{level} blocks, t={t}" if k == 0 else f"t={t}", fontsize=9)
+                    ax.set_title(f"{level} blocks: " * (k == 0) + ("start", "middle", "end")[k], fontsize=9)
                 if c == 0 and k == 0:
                     ax.set_ylabel(emb, fontsize=11)
     fig.suptitle(f"{card.id}: first, middle and last frame of one test episode per final quality level")

@@ -124,6 +124,17 @@ def _dataset_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _experts(args: argparse.Namespace) -> int:
+    from mqme_bench.experts import success_rate
+
+    print(f"| embodiment | all 3 blocks in at the end ({args.episodes} episodes, seeds {args.seed}..) |")
+    print("|---|---:|")
+    for name in mqme_bench.EMBODIMENTS:
+        rate = success_rate(name, args.episodes, seed=args.seed, progress=True)
+        print(f"| {name} | {100 * rate:.1f} % |")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mqme-bench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -137,6 +148,11 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--layout", choices=LAYOUTS, default="random")
     render.add_argument("--view", choices=("allo", "ego"), default="allo")
     render.set_defaults(func=render_rollout)
+
+    experts = sub.add_parser("experts", help="success rates of the scripted experts on the default layouts")
+    experts.add_argument("--episodes", type=int, default=200)
+    experts.add_argument("--seed", type=int, default=0)
+    experts.set_defaults(func=_experts)
 
     dataset = sub.add_parser("dataset", help="build, verify, describe or export a versioned dataset")
     ds = dataset.add_subparsers(dest="dataset_command", required=True)

@@ -10,8 +10,9 @@ import pytest
 
 import mqme_bench
 from mqme_bench.data import DatasetCard, DatasetError, get_card, load, verify
-from mqme_bench.data.build import build
-from mqme_bench.data.dataset import manifest_of
+from mqme_bench.data.build import build, generate_embodiment
+from mqme_bench.data.cards import SPLITS
+from mqme_bench.data.dataset import FILES, manifest_of, sha256_file, write_split
 
 TINY = DatasetCard(
     id="tiny-sweep-v0",
@@ -137,3 +138,14 @@ def test_bad_cards_are_rejected():
         DatasetCard(**{**TINY.__dict__, "embodiments": ("disk",)})
     with pytest.raises(ValueError, match="noise"):
         DatasetCard(**{**TINY.__dict__, "noise_levels": (1.5,)})
+
+
+@pytest.mark.slow
+def test_the_shipped_mixed_dataset_reproduces_its_manifest(tmp_path):
+    # One embodiment of the real card, regenerated here: the same bytes as the recorded build.
+    card = get_card("mqme-sweep-v0")
+    for split, episodes in generate_embodiment(card, "gripper").items():
+        write_split(tmp_path / "gripper" / split, episodes)
+    for split in SPLITS:
+        for name in FILES:
+            assert sha256_file(tmp_path / "gripper" / split / name) == card.manifest[f"gripper/{split}/{name}"]
