@@ -59,7 +59,8 @@ def test_frames_have_the_requested_size(size):
 def test_state_mode_draws_no_frame_until_asked(monkeypatch):
     env = gym.make("MQME-Sweep-MediumStick-v0", obs_type="state")
     calls = []
-    monkeypatch.setattr(mqme_bench.Renderer, "render", lambda self, s: calls.append(s))
+    draw = mqme_bench.Renderer.render
+    monkeypatch.setattr(mqme_bench.Renderer, "render", lambda self, s: calls.append(s) or draw(self, s))
     env.reset(seed=0)
     for _ in range(10):
         env.step(env.action_space.sample())
