@@ -11,49 +11,15 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import imageio.v3 as iio
 import numpy as np
 import pytest
+from conftest import TINY_ID, play_up
 
 import mqme_bench
-from mqme_bench.data.dataset import Episode, EpisodeSet
+from mqme_bench.data.dataset import EpisodeSet
 from mqme_bench.data.export import export_minari, export_xirl, minari_dataset_id, xirl_episode_dir
 from mqme_bench.envs.world import state_observation
-
-DATASET_ID = "mqme-tiny-v0"
-
-
-def play_up(embodiment: str, seed: int, split: str, episode_id: int) -> Episode:
-    """One episode of driving up with a little random steering (rewards vary with the seed)."""
-    emb = mqme_bench.get_embodiment(embodiment)
-    env = gym.make(emb.env_id)
-    rng = np.random.default_rng(seed)
-    _, info = env.reset(seed=seed)
-    states, actions, rewards = [info["world_state"]], [], []
-    done = False
-    while not done:
-        a = np.zeros(emb.action_dim, np.float32)
-        a[0], a[1] = 1.0, rng.uniform(-0.2, 0.2)
-        _, r, terminated, truncated, info = env.step(a)
-        states.append(info["world_state"])
-        actions.append(a)
-        rewards.append(r)
-        done = terminated or truncated
-    env.close()
-    return Episode(
-        dataset_id=DATASET_ID,
-        embodiment=emb.name,
-        split=split,
-        episode_id=episode_id,
-        states=np.array(states),
-        actions=np.array(actions, np.float32),
-        rewards=np.array(rewards, np.float64),
-        final_blocks=int(info["blocks_in_goal"]),
-        noise=0.1 * seed,
-        seed=seed,
-        policy="drive-up",
-    )
 
 
 @pytest.fixture(scope="module")
@@ -61,10 +27,10 @@ def episodes() -> EpisodeSet:
     """Two LongStick train, one LongStick test and one Gripper train episode (50 or 100 steps)."""
     return EpisodeSet(
         [
-            play_up("longstick", 0, "train", 0),
-            play_up("longstick", 1, "train", 1),
-            play_up("longstick", 2, "test", 0),
-            play_up("gripper", 1, "train", 0),
+            play_up("longstick", 0, 0, "train"),
+            play_up("longstick", 1, 1, "train"),
+            play_up("longstick", 2, 0, "test"),
+            play_up("gripper", 1, 0, "train"),
         ]
     )
 
@@ -194,7 +160,7 @@ def test_minari_ids_are_one_dataset_per_embodiment_and_split(minari: Any, minari
 def test_minari_round_trip_via_load_dataset(minari: Any, episodes: EpisodeSet, minari_env: Path) -> None:
     for key in [("longstick", "train"), ("longstick", "test"), ("gripper", "train")]:
         mine = [e for e in episodes if (e.embodiment, e.split) == key]
-        ds = minari.load_dataset(minari_dataset_id(DATASET_ID, *key))
+        ds = minari.load_dataset(minari_dataset_id(TINY_ID, *key))
         emb = mqme_bench.get_embodiment(key[0])
         assert ds.total_episodes == len(mine) and ds.total_steps == sum(e.length for e in mine)
         assert ds.env_spec is not None and ds.env_spec.id == emb.env_id
@@ -212,12 +178,12 @@ def test_minari_round_trip_via_load_dataset(minari: Any, episodes: EpisodeSet, m
             assert meta["seed"] == e.seed and meta["episode_id"] == e.episode_id
             assert meta["final_blocks"] == e.final_blocks and meta["noise"] == e.noise
             assert meta["policy"] == e.policy and meta["split"] == e.split and meta["embodiment"] == e.embodiment
-            assert meta["mqme_dataset_id"] == DATASET_ID
+            assert meta["mqme_dataset_id"] == TINY_ID
             assert meta["rewards_sum"] == pytest.approx(e.ground_truth_return)
 
 
 def test_minari_recovers_the_registered_env(minari: Any, minari_env: Path) -> None:
-    ds = minari.load_dataset(minari_dataset_id(DATASET_ID, "gripper", "train"))
+    ds = minari.load_dataset(minari_dataset_id(TINY_ID, "gripper", "train"))
     env = ds.recover_environment()
     assert env.spec is not None and env.spec.id == "MQME-Sweep-Gripper-v0"
     obs, _ = env.reset(seed=0)
@@ -233,7 +199,7 @@ def test_minari_export_refuses_existing_ids_unless_overwrite(minari: Any, episod
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary root left
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MINARI_DATASETS_PATH", str(tmp_path))
-        assert minari.load_dataset(minari_dataset_id(DATASET_ID, "longstick", "train")).total_episodes == 2
+        assert minari.load_dataset(minari_dataset_id(TINY_ID, "longstick", "train")).total_episodes == 2
 
 
 def test_minari_export_needs_one_dataset_id(minari: Any, episodes: EpisodeSet, tmp_path: Path) -> None:

@@ -6,12 +6,11 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import play_up
 
-import mqme_bench
-from mqme_bench.data.dataset import Episode, EpisodeSet
+from mqme_bench.data.dataset import EpisodeSet
 
 torch = pytest.importorskip("torch")
 from torch.utils.data import DataLoader  # noqa: E402
@@ -19,29 +18,6 @@ from torch.utils.data import DataLoader  # noqa: E402
 from mqme_bench.data.torch_data import FrameClips, PreferencePairs, Triplets, sample_frame_indices  # noqa: E402
 
 K, SIZE = 8, 32
-
-
-def play_up(embodiment: str, seed: int, episode_id: int) -> Episode:
-    """One train episode of driving up with a little random steering (rewards vary with the seed)."""
-    emb = mqme_bench.get_embodiment(embodiment)
-    env = gym.make(emb.env_id)
-    rng = np.random.default_rng(seed)
-    _, info = env.reset(seed=seed)
-    states, actions, rewards = [info["world_state"]], [], []
-    done = False
-    while not done:
-        a = np.zeros(emb.action_dim, np.float32)
-        a[0], a[1] = 1.0, rng.uniform(-0.2, 0.2)
-        _, r, terminated, truncated, info = env.step(a)
-        states.append(info["world_state"])
-        actions.append(a)
-        rewards.append(r)
-        done = terminated or truncated
-    env.close()
-    return Episode(
-        "mqme-tiny-v0", emb.name, "train", episode_id, np.array(states), np.array(actions, np.float32),
-        np.array(rewards), int(info["blocks_in_goal"]), 0.0, seed, "drive-up",
-    )  # fmt: skip
 
 
 @pytest.fixture(scope="module")
