@@ -31,6 +31,9 @@ EGO_ROBOT_FROM_BOTTOM: Final = 0.15  # the ego camera puts the robot 15 % above 
 OUTLINE_HALF_WIDTH: Final = 1.0  # px: outlines are 2 px wide at every resolution, as in the original
 PUPIL_OFFSET: Final = 0.07 * g.ROBOT_RADIUS
 SHIFT: Final = 0.5  # px; see _draw
+# Below this many frames, threads cost more than they save (and OpenMP's spinning workers slow
+# whatever runs next, e.g. a torch update between env steps).
+PARALLEL_MIN_BATCH: Final = 64
 
 
 def _rgb(r: int, g_: int, b: int) -> tuple[float, float, float]:
@@ -434,7 +437,8 @@ class Renderer:
             out = np.empty(shape, np.uint8)
         elif out.shape != shape or out.dtype != np.uint8 or not out.flags.c_contiguous:
             raise ValueError(f"out must be a C-contiguous uint8 array of shape {shape}")
-        kernel = _render_many if len(states) > 1 and _parallel_allowed() else _render_many_serial
+        parallel = len(states) >= PARALLEL_MIN_BATCH and _parallel_allowed()
+        kernel = _render_many if parallel else _render_many_serial
         kernel(states, out, self._background, self._ego, self._eyes, self._tables)
         return out
 
