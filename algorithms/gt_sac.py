@@ -38,8 +38,8 @@ class Args:
     """set `torch.backends.cudnn.deterministic`"""
     cuda: bool = True
     """train on CUDA when it is available"""
-    torch_threads: int | None = None
-    """CPU threads for torch (default: torch's choice); 1 is often faster for small networks on a busy CPU"""
+    torch_threads: int = 1
+    """CPU threads for torch: 1 ran the quick config faster than 2 on a 2-core CPU (54 vs 45 steps/s)"""
     config: Literal["paper", "quick"] = "quick"
     """protocol config: `paper` (XIRL's SAC, per-embodiment budget) or `quick` (CPU-sized)"""
     embodiment: Literal["gripper", "shortstick", "mediumstick", "longstick"] = "mediumstick"
@@ -94,8 +94,7 @@ def main(args: Args) -> Result:
     np.random.seed(args.seed)  # noqa: NPY002 - SB3 samples replay minibatches from NumPy's global generator
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
-    if args.torch_threads is not None:
-        torch.set_num_threads(args.torch_threads)
+    torch.set_num_threads(args.torch_threads)
     device = "cuda" if torch.cuda.is_available() and args.cuda else "cpu"
 
     return protocol.run(

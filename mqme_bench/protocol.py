@@ -6,7 +6,7 @@ observations, the last ``frame_stack`` (3) state vectors stacked, as XIRL did. T
 either the environment's ground truth (``reward=None``) or a method's batched callable
 ``frames (N, H, W, 3) uint8 -> rewards (N,)`` applied to the rendered frame of each *post-step*
 state ``r(s_{t+1})``: after every vector step the post-step world states of all sub-envs are
-rendered in one ``render_batch`` call and rewarded in one call. The policy is evaluated with
+rendered and rewarded in one call. The policy is evaluated with
 the ground-truth reward at step 0 and every ``eval_every`` steps on ``eval_episodes``
 deterministic episodes (the mean action), whose layouts come from ``reset(seed=EVAL_SEED_BASE + j)``.
 
@@ -225,7 +225,8 @@ QUICK: Final = ProtocolConfig(
     eval_episodes=50,
     checkpoint_every=10_000,
 )
-"""CPU-sized: smaller networks and batches, a higher learning rate, 50k steps (a first guess, not yet tuned)."""
+"""CPU-sized: 256-unit MLPs, batch 256, lr 3e-4, 50k steps (a first guess, not tuned). One ground-truth
+seed on MediumStick took 18 min on a 2-core CPU with one torch thread, eval_score 0.0 -> 0.43."""
 
 CONFIGS: Final = {"paper": PAPER, "quick": QUICK}
 
@@ -273,7 +274,7 @@ class _ScheduledSeeds(gym.Wrapper):
 
 
 class _FrameReward(VecEnvWrapper):
-    """Replaces the env reward by ``reward_fn`` of the post-step frames, rendered in one batch per scene style."""
+    """Replaces the env reward by ``reward_fn`` of the post-step frames of all sub-envs, in one call."""
 
     def __init__(self, venv: VecEnv, reward_fn: RewardFn, frame_size: int):
         super().__init__(venv)
@@ -290,13 +291,12 @@ class _FrameReward(VecEnvWrapper):
 
     def step_wait(self):
         obs, _, dones, infos = self.venv.step_wait()
-        states = np.stack([info["world_state"] for info in infos])
-        rewards = np.empty(len(infos), np.float32)
-        for style in dict.fromkeys(self._styles):
-            idx = [i for i, s in enumerate(self._styles) if s == style]
-            frames = get_renderer(style, self.frame_size).render_batch(states[idx])
-            rewards[idx] = apply_reward(self.reward_fn, frames)
-        return obs, rewards, dones, infos
+        # Frame by frame, not render_batch: for a handful of frames numba's parallel kernel costs more
+        # than it saves, and its spinning OpenMP threads slowed torch several-fold on a 2-core CPU.
+        frames = np.stack(
+            [get_renderer(s, self.frame_size).render(info["world_state"]) for s, info in zip(self._styles, infos)]
+        )
+        return obs, apply_reward(self.reward_fn, frames).astype(np.float32), dones, infos
 
 
 def make_training_env(

@@ -25,10 +25,9 @@ Schema, version 1 (all keys required, no others):
 | ``curve`` | list | ``step`` (env steps, strictly increasing), ``eval_score``, ``eval_return`` (below) |
 | ``final`` | object or null | the last curve point; required when finished |
 | ``reward_metrics`` | object or null | ``metrics.RewardMetrics`` fields |
-| ``wall_time_s`` | number | seconds of training and evaluation, summed over resumed segments |
+| ``wall_time_s`` | number | seconds of the run, summed over resumed segments (work lost in a crash excluded) |
 | ``resumed_at`` | list of int | steps at which the run was resumed from a checkpoint |
-| ``hardware`` | object | ``platform``, ``python``, ``cpu``, ``cpu_count``, ``device``, ``gpu``, ``torch``, |
-| | | ``torch_threads`` (``HARDWARE_KEYS``) |
+| ``hardware`` | object | ``HARDWARE_KEYS``: platform, python, cpu, cpu_count, device, gpu, torch, torch_threads |
 | ``created`` | str | ISO 8601 time of writing, UTC |
 
 ``eval_score`` is the mean over evaluation episodes of the final fraction of blocks in the goal
