@@ -109,6 +109,13 @@ def _dataset_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _dataset_card(args: argparse.Namespace) -> int:
+    from mqme_bench.data import get_card
+
+    print(get_card(args.dataset_id).to_markdown(), end="")
+    return 0
+
+
 def _dataset_export(args: argparse.Namespace) -> int:
     from mqme_bench.data import get_card, load
     from mqme_bench.data.export import export_minari, export_xirl
@@ -169,6 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
     i = ds.add_parser("info", help="counts per embodiment x split x final blocks in goal (builds on first use)")
     i.add_argument("dataset_id")
     i.set_defaults(func=_dataset_info)
+    c = ds.add_parser("card", help="print the dataset's card (Markdown), as kept in datasets/")
+    c.add_argument("dataset_id")
+    c.set_defaults(func=_dataset_card)
     x = ds.add_parser("export", help="write a dataset for other tools: Minari, or XIRL frame folders")
     x.add_argument("dataset_id")
     x.add_argument("--format", choices=("minari", "xirl"), required=True)

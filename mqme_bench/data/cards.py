@@ -79,6 +79,33 @@ class DatasetCard:
         data["per_level"] = {s: {str(k): v for k, v in lv.items()} for s, lv in self.per_level.items()}
         return json.dumps(data, indent=2, sort_keys=False) + "\n"
 
+    def to_markdown(self) -> str:
+        """The human-readable card kept in the repository's ``datasets/`` folder."""
+        levels = sorted({lv for split in self.per_level.values() for lv in split})
+        lines = [
+            f"# {self.id}",
+            "",
+            self.description,
+            "",
+            f"* name `{self.name}`, version {self.version}; renderer version {self.renderer_version}",
+            f"* embodiments: {', '.join(self.embodiments)}",
+            f"* environment: `MQME-Sweep-<Embodiment>-v0` with `{self.env_kwargs or 'default'}` arguments",
+            f"* action noise (epsilon, cycled episode by episode): {', '.join(str(e) for e in self.noise_levels)}",
+            f"* seeds: episode k of embodiment number e resets with `{self.seed} + 1000000 * e + k`",
+            f"* build: `mqme-bench dataset build {self.id}`; check: `mqme-bench dataset verify {self.id}`",
+            "",
+            "## Episodes per embodiment, by final blocks in the goal",
+            "",
+            "| split | " + " | ".join(f"{lv} blocks" for lv in levels) + " | total |",
+            "|---|" + "---:|" * (len(levels) + 1),
+        ]
+        for split in SPLITS:
+            counts = [self.per_level[split].get(lv, 0) for lv in levels]
+            lines.append(f"| {split} | " + " | ".join(str(n) for n in counts) + f" | {sum(counts)} |")
+        lines += ["", "## Manifest (sha256)", "", "| file | sha256 |", "|---|---|"]
+        lines += [f"| `{path}` | `{digest}` |" for path, digest in sorted(self.manifest.items())]
+        return "\n".join(lines) + "\n"
+
     @classmethod
     def from_json(cls, text: str) -> DatasetCard:
         data = json.loads(text)
