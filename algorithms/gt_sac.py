@@ -50,6 +50,8 @@ class Args:
     """replace a finished result in `out_dir` (and discard its checkpoints)"""
     progress: bool = True
     """show a progress bar with the latest evaluation"""
+    capture_video: bool = False
+    """write the first evaluation episode of every evaluation to `<out_dir>/videos/*.mp4`"""
 
     # Overrides of the config's fields (the config is then recorded as `<config>-custom`).
     total_steps: int | None = None
@@ -107,6 +109,7 @@ def main(args: Args) -> Result:
         device=device,
         overwrite=args.overwrite,
         progress=args.progress,
+        capture_video=args.capture_video,
     )
 
 

@@ -62,6 +62,7 @@ from mqme_bench.data.dataset import Episode
 from mqme_bench.envs.embodiments import Embodiment, get_embodiment
 from mqme_bench.envs.geometry import NUM_DEBRIS
 from mqme_bench.envs.render import get_renderer
+from mqme_bench.envs.world import CONTROL_HZ
 from mqme_bench.metrics import RewardFn, apply_reward, reward_metrics
 from mqme_bench.results import EvalPoint, LabelsUsed, Result
 
@@ -335,27 +336,43 @@ class _SAC(SAC):
 class _Evaluator:
     """``eval_episodes`` fixed-seed episodes played in lockstep with a batched policy."""
 
-    def __init__(self, embodiment: str, episodes: int, frame_stack: int):
+    def __init__(self, embodiment: str, episodes: int, frame_stack: int, video_dir: Path | None = None):
         self.envs = [make_env(embodiment, frame_stack) for _ in range(episodes)]
+        self.video_dir = video_dir
 
     def __call__(self, act: Callable[[NDArray[np.float32]], NDArray[np.float32]], step: int) -> EvalPoint:
         obs = np.stack([env.reset(seed=EVAL_SEED_BASE + j)[0] for j, env in enumerate(self.envs)])
+        frames = [self.envs[0].render()] if self.video_dir is not None else []
         returns = np.zeros(len(self.envs))
         while True:
             out = [env.step(a) for env, a in zip(self.envs, act(obs))]
             obs = np.stack([o[0] for o in out])
             returns += [o[1] for o in out]
+            if self.video_dir is not None:
+                frames.append(self.envs[0].render())
             ends = [o[2] or o[3] for o in out]
             if all(ends):
                 break
             if any(ends):
                 raise RuntimeError("evaluation episodes must all have the same length")
+        if self.video_dir is not None:
+            _write_video(self.video_dir / f"eval_step{step:08d}.mp4", frames)
         blocks = np.array([o[4]["blocks_in_goal"] for o in out])
         return EvalPoint(step=step, eval_score=float(blocks.mean() / NUM_DEBRIS), eval_return=float(returns.mean()))
 
     def close(self) -> None:
         for env in self.envs:
             env.close()
+
+
+def _write_video(path: Path, frames: list[NDArray[np.uint8]]) -> None:
+    """The first evaluation episode as an mp4 (written beside, then renamed: never half a file)."""
+    import imageio.v3 as iio
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp.mp4")
+    iio.imwrite(tmp, np.stack(frames), fps=CONTROL_HZ, codec="libx264", macro_block_size=1)
+    os.replace(tmp, path)
 
 
 _SB3_SCALARS: Final = {
@@ -546,6 +563,7 @@ def run(
     overwrite: bool = False,
     progress: bool = True,
     on_step: Callable[[int], None] | None = None,
+    capture_video: bool = False,
 ) -> Result:
     """Train SAC on ``embodiment`` with ``reward``, evaluate it with the ground truth, write ``out_dir/result.json``.
 
@@ -567,6 +585,8 @@ def run(
         progress: show a progress bar with the latest evaluation.
         on_step: called with the env steps so far after every vector step (tests use it to
             simulate a crash).
+        capture_video: write the first evaluation episode of every evaluation as
+            ``out_dir/videos/eval_step<step>.mp4``.
     """
     emb = get_embodiment(embodiment)
     _check_run(config, emb, seed, frame_size)
@@ -604,7 +624,8 @@ def run(
     else:
         model, state = resumed
         state["resumed_at"].append(model.num_timesteps)
-    evaluator = _Evaluator(emb.name, config.eval_episodes, config.frame_stack)
+    video_dir = out / "videos" if capture_video else None
+    evaluator = _Evaluator(emb.name, config.eval_episodes, config.frame_stack, video_dir)
     writer = _summary_writer(out / "tb", purge_step=model.num_timesteps if resumed else None)
     model.set_logger(Logger(None, [_Scalars(writer)] if writer is not None else []))
     git_commit, git_dirty = results.git_state()

@@ -255,3 +255,12 @@ def test_run_checks_its_arguments_before_training(tmp_path):
     with pytest.raises(ValueError, match="the ground truth has none to score"):
         _run(tmp_path, metrics_episodes=[])
     assert not tmp_path.joinpath("result.json").exists()
+
+
+def test_capture_video_writes_one_evaluation_rollout_per_evaluation(tmp_path):
+    import imageio.v3 as iio
+
+    _run(tmp_path, capture_video=True)
+    videos = sorted((tmp_path / "videos").glob("*.mp4"))
+    assert [v.name for v in videos] == ["eval_step00000000.mp4", "eval_step00000100.mp4", "eval_step00000200.mp4"]
+    assert len(iio.imread(videos[-1])) == 51  # reset frame + 50 LongStick steps
