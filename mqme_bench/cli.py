@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
@@ -16,14 +17,23 @@ from tqdm import tqdm
 import mqme_bench
 from mqme_bench.envs.sweep import LAYOUTS
 
-POLICIES = ("random", "forward")
+POLICIES = ("expert", "random", "forward")
 
 
-def _policy_action(policy: str, env: gym.Env, rng: np.random.Generator) -> np.ndarray:
-    dim = env.action_space.shape[0]
-    if policy == "forward":  # full speed straight ahead: pushes whatever lies in front into the goal
-        return np.array([1.0] + [0.0] * (dim - 1), np.float32)
-    return rng.uniform(-1.0, 1.0, dim).astype(np.float32)
+def make_policy(name: str, embodiment: str, seed: int) -> Callable[[dict], np.ndarray]:
+    """A rollout policy from the step's ``info``: the scripted expert, uniform random, or full speed ahead."""
+    dim = mqme_bench.get_embodiment(embodiment).action_dim
+    if name == "expert":
+        from mqme_bench.experts import make_expert
+
+        expert = make_expert(embodiment)
+        expert.reset()
+        return lambda info: expert.act(info["world_state"])
+    if name == "forward":  # pushes whatever lies straight ahead into the goal
+        ahead = np.array([1.0] + [0.0] * (dim - 1), np.float32)
+        return lambda info: ahead
+    rng = np.random.default_rng(seed)
+    return lambda info: rng.uniform(-1.0, 1.0, dim).astype(np.float32)
 
 
 def render_rollout(args: argparse.Namespace) -> int:
@@ -32,13 +42,13 @@ def render_rollout(args: argparse.Namespace) -> int:
     if out.suffix.lower() not in (".mp4", ".gif"):
         raise SystemExit(f"--out must end in .mp4 or .gif, got {out.name!r}")
     env = gym.make(args.env_id, render_size=args.size, layout=args.layout, view=args.view)
-    rng = np.random.default_rng(args.seed)
+    policy = make_policy(args.policy, env.unwrapped.embodiment.name, args.seed)
     _, info = env.reset(seed=args.seed)
     frames = [env.render()]
     episode_return, truncated, terminated = 0.0, False, False
     with tqdm(total=env.spec.max_episode_steps, desc=f"{args.env_id} ({args.policy})", unit="step") as bar:
         while not (terminated or truncated):
-            _, reward, terminated, truncated, info = env.step(_policy_action(args.policy, env.unwrapped, rng))
+            _, reward, terminated, truncated, info = env.step(policy(info))
             episode_return += float(reward)
             frames.append(env.render())
             bar.update()
@@ -149,7 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
     render = sub.add_parser("render", help="record one rollout to an .mp4 or .gif and print its return")
     render.add_argument("env_id", choices=mqme_bench.ENV_IDS)
     render.add_argument("--out", default="rollout.gif", help="video path (.mp4 or .gif)")
-    render.add_argument("--policy", choices=POLICIES, default="random")
+    render.add_argument(
+        "--policy", choices=POLICIES, default="expert", help="scripted expert, random, or full speed ahead"
+    )
     render.add_argument("--seed", type=int, default=0)
     render.add_argument("--size", type=int, default=384, help="frame size in pixels")
     render.add_argument("--layout", choices=LAYOUTS, default="random")

@@ -58,3 +58,9 @@ def test_dataset_commands_explain_missing_data(tmp_path):
     assert str(tmp_path) in out.stderr and "mqme-bench dataset build mqme-sweep-v0" in out.stderr
     out = _cli("dataset", "verify", "nope-v0", env=env)
     assert out.returncode == 2 and "known datasets" in out.stderr
+
+
+def test_the_readme_rollout_shows_the_expert_sweeping_all_three_blocks(tmp_path):
+    out = _cli("render", "MQME-Sweep-MediumStick-v0", "--out", str(tmp_path / "rollout.gif"), "--size", "64")
+    assert out.returncode == 0, out.stderr
+    assert "blocks in goal at the end: 3/3" in out.stdout
