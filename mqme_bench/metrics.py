@@ -38,6 +38,23 @@ def apply_reward(reward_fn: RewardFn, frames: NDArray[np.uint8]) -> NDArray[np.f
     return out
 
 
+def reward_frame_size(reward_fn: RewardFn, size: int | None = None) -> int:
+    """The frame size in pixels ``reward_fn`` reads: its ``frame_size`` attribute, else ``size``.
+
+    ``ValueError`` if neither says, if they disagree, or if the size is not an int >= 8: a
+    reward is only ever handed frames of the size it was learned at.
+    """
+    own = getattr(reward_fn, "frame_size", None)
+    if own is not None and size is not None and own != size:
+        raise ValueError(f"the reward reads {own}-pixel frames; size={size} disagrees (leave it out)")
+    chosen = own if own is not None else size
+    if chosen is None:
+        raise ValueError("this reward callable has no frame_size attribute: pass its frame size in pixels")
+    if not isinstance(chosen, int) or isinstance(chosen, bool) or chosen < 8:
+        raise ValueError(f"frame size must be an int >= 8, got {chosen!r}")
+    return chosen
+
+
 def _pair_signs(x: NDArray[np.float64]) -> NDArray[np.float64]:
     """``sign(x[j] - x[i])`` for every pair ``i < j``, in ``np.triu_indices`` order."""
     i, j = np.triu_indices(len(x), k=1)
@@ -105,13 +122,15 @@ def spearman(x: ArrayLike, y: ArrayLike) -> float | None:
 
 
 def predict_rewards(
-    reward_fn: RewardFn, episodes: Sequence[Episode], size: int = 112, batch: int = 256
+    reward_fn: RewardFn, episodes: Sequence[Episode], size: int | None = None, batch: int = 256
 ) -> list[NDArray[np.float64]]:
     """Per episode, the predicted reward of each step, ``(T,)`` float64: ``reward_fn`` of post-step frames ``1..T``.
 
-    Frames are rendered from the world states at ``size`` pixels (the environment's renderer
-    and scene) and handed to ``reward_fn`` ``batch`` at a time, across episode boundaries.
+    Frames are rendered from the world states at the reward's frame size (``reward_frame_size``:
+    its ``frame_size`` attribute, else ``size``) with the environment's renderer and scene, and
+    handed to ``reward_fn`` ``batch`` at a time, across episode boundaries.
     """
+    size = reward_frame_size(reward_fn, size)
     if batch < 1:
         raise ValueError(f"batch must be >= 1, got {batch}")
     out: list[NDArray[np.float64]] = [np.empty(0)] * len(episodes)
@@ -157,16 +176,18 @@ class RewardMetrics:
 
 
 def reward_metrics(
-    reward_fn: RewardFn, episodes: Sequence[Episode], size: int = 112, batch: int = 256
+    reward_fn: RewardFn, episodes: Sequence[Episode], size: int | None = None, batch: int = 256
 ) -> RewardMetrics:
     """Score ``reward_fn`` on ``episodes`` (the paper: the held-out embodiment's 400 test demos).
 
     Args:
-        reward_fn: frames ``(N, size, size, 3)`` uint8 -> rewards ``(N,)``.
+        reward_fn: frames ``(N, S, S, 3)`` uint8 -> rewards ``(N,)``.
         episodes: at least 2 episodes, any embodiments.
-        size: frame size in pixels.
+        size: ``S`` in pixels, for a callable without a ``frame_size`` attribute (a loaded
+            reward artefact has one).
         batch: frames per ``reward_fn`` call.
     """
+    size = reward_frame_size(reward_fn, size)
     if len(episodes) < 2:
         raise ValueError(f"need at least 2 episodes to rank, got {len(episodes)}")
     predicted = predict_rewards(reward_fn, episodes, size=size, batch=batch)

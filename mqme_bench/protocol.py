@@ -40,7 +40,7 @@ import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
-from typing import Any, Final
+from typing import Annotated, Any, Final
 
 import gymnasium as gym
 import numpy as np
@@ -54,17 +54,21 @@ try:
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import KVWriter, Logger
     from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
+    from tyro.conf import Suppress
 except ImportError as err:  # pragma: no cover - depends on the install
-    raise ImportError("mqme_bench.protocol needs torch and stable-baselines3: pip install 'mqme-bench[rl]'") from err
+    raise ImportError(
+        "mqme_bench.protocol needs torch, stable-baselines3 and tyro: pip install 'mqme-bench[rl]'"
+    ) from err
 
 from mqme_bench import results
 from mqme_bench.data.dataset import Episode
+from mqme_bench.data.splits import test_demos as held_out_test_demos
 from mqme_bench.envs.embodiments import Embodiment, get_embodiment
 from mqme_bench.envs.geometry import NUM_DEBRIS
 from mqme_bench.envs.render import get_renderer
 from mqme_bench.envs.world import CONTROL_HZ
-from mqme_bench.metrics import RewardFn, apply_reward, reward_metrics
-from mqme_bench.results import EvalPoint, LabelsUsed, Result
+from mqme_bench.metrics import RewardFn, apply_reward, reward_frame_size, reward_metrics
+from mqme_bench.results import DatasetUsed, EvalPoint, LabelsUsed, MethodFile, Result, RewardInfo
 
 __all__ = [
     "CONFIGS",
@@ -77,6 +81,7 @@ __all__ = [
     "config_for",
     "make_env",
     "make_training_env",
+    "named_config",
     "random_policy_reference",
     "run",
     "run_random_policy",
@@ -124,7 +129,7 @@ class ProtocolConfig:
             ``n_envs`` x the episode length.
     """
 
-    name: str
+    name: Annotated[str, Suppress]  # a CLI never sets it: named_config derives it
     total_steps: int
     learning_starts: int
     buffer_size: int
@@ -164,9 +169,15 @@ class ProtocolConfig:
         if self.total_steps % self.eval_every:
             raise ValueError(f"total_steps ({self.total_steps}) must be a multiple of eval_every ({self.eval_every})")
         if self.checkpoint_every % self.eval_every:
-            raise ValueError(f"checkpoint_every ({self.checkpoint_every}) must be a multiple of eval_every")
+            raise ValueError(
+                f"checkpoint_every ({self.checkpoint_every}) must be a multiple of eval_every ({self.eval_every})"
+            )
         if self.batch_size > min(self.buffer_size, self.total_steps):
-            raise ValueError(f"batch_size ({self.batch_size}) exceeds what the replay buffer can hold")
+            what = "total_steps" if self.total_steps < self.buffer_size else "buffer_size"
+            raise ValueError(
+                f"batch_size ({self.batch_size}) exceeds {what} ({min(self.buffer_size, self.total_steps)}): "
+                "the replay buffer never holds that many transitions"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -251,6 +262,16 @@ def config_for(name: str, embodiment: str = "mediumstick", **overrides: Any) -> 
     return replace(base, name=f"{name}-custom", **changes) if changes else base
 
 
+def named_config(config: ProtocolConfig, name: str, embodiment: str = "mediumstick") -> ProtocolConfig:
+    """``config`` named ``name`` if it equals ``config_for(name, embodiment)`` field for field, else ``<name>-custom``.
+
+    Command lines start from a named config and may override any field; this keeps the
+    recorded name honest whatever the fields say.
+    """
+    base = config_for(name, embodiment)
+    return replace(config, name=name if replace(config, name=base.name) == base else f"{name}-custom")
+
+
 def training_seed(seed: int, env_index: int, episode: int, n_envs: int) -> int:
     """The ``reset`` seed of training episode ``episode`` of sub-env ``env_index`` in a run with ``seed``."""
     return seed * SEED_BLOCK + episode * n_envs + env_index
@@ -301,12 +322,13 @@ class _FrameReward(VecEnvWrapper):
 
 
 def make_training_env(
-    embodiment: str, config: ProtocolConfig, seed: int, reward: RewardFn | None = None, frame_size: int = 112
+    embodiment: str, config: ProtocolConfig, seed: int, reward: RewardFn | None = None, frame_size: int | None = None
 ) -> VecEnv:
     """The training vector env (SB3 ``DummyVecEnv`` of ``config.n_envs``), with the seed schedule and the reward.
 
     With ``reward=None`` the reward is the ground truth (fraction of blocks in the goal);
-    otherwise it is ``reward`` of the post-step frames at ``frame_size`` pixels.
+    otherwise it is ``reward`` of the post-step frames at the reward's ``frame_size`` pixels
+    (``reward_frame_size``).
     """
     n = config.n_envs
 
@@ -314,7 +336,7 @@ def make_training_env(
         return lambda: _ScheduledSeeds(make_env(embodiment, config.frame_stack), training_seed(seed, i, 0, n), n)
 
     venv: VecEnv = DummyVecEnv([thunk(i) for i in range(n)])
-    return venv if reward is None else _FrameReward(venv, reward, frame_size)
+    return venv if reward is None else _FrameReward(venv, reward, reward_frame_size(reward, frame_size))
 
 
 class _SAC(SAC):
@@ -526,7 +548,7 @@ def _discard(folder: Path, err: BaseException) -> None:
     shutil.rmtree(folder)
 
 
-def _check_run(config: ProtocolConfig, emb: Embodiment, seed: int, frame_size: int) -> None:
+def _check_run(config: ProtocolConfig, emb: Embodiment, seed: int) -> None:
     if not isinstance(seed, int) or not 0 <= seed < MAX_SEED:
         raise ValueError(f"seed must be an int in [0, {MAX_SEED}), got {seed!r}")
     block = config.n_envs * emb.max_episode_steps
@@ -537,8 +559,16 @@ def _check_run(config: ProtocolConfig, emb: Embodiment, seed: int, frame_size: i
         )
     if config.total_steps // emb.max_episode_steps + config.n_envs > SEED_BLOCK:
         raise ValueError(f"more than {SEED_BLOCK} training episodes would overlap the next seed's layouts")
-    if not isinstance(frame_size, int) or frame_size < 8:
-        raise ValueError(f"frame_size must be an int >= 8, got {frame_size!r}")
+
+
+def _check_provenance(reward_info: RewardInfo, datasets: Sequence[DatasetUsed], labels: Sequence[LabelsUsed]) -> None:
+    """A learned reward cannot run without saying what it was learned from."""
+    if not any(d.role == "train" for d in datasets):
+        raise ValueError("a learned reward needs datasets=[DatasetUsed(<id>, 'train'), ...]: what it was learned from")
+    if not labels:
+        raise ValueError("a learned reward needs labels=[LabelsUsed(...), ...]: the labels it consumed")
+    if reward_info.kind != "learned":
+        raise ValueError(f"reward_info.kind must be 'learned' for a reward callable, got {reward_info.kind!r}")
 
 
 def _device(device: str) -> str:
@@ -555,10 +585,12 @@ def run(
     out_dir: str | os.PathLike,
     embodiment: str = "mediumstick",
     seed: int = 0,
-    frame_size: int = 112,
-    dataset_id: str | None = None,
+    reward_info: RewardInfo | None = None,
+    datasets: Sequence[DatasetUsed] = (),
     labels: Sequence[LabelsUsed] = (),
-    metrics_episodes: Sequence[Episode] | None = None,
+    test_demos: Sequence[Episode] | None = None,
+    method_file: MethodFile | None = None,
+    method_args: Mapping[str, Any] | None = None,
     device: str = "auto",
     overwrite: bool = False,
     progress: bool = True,
@@ -567,19 +599,28 @@ def run(
 ) -> Result:
     """Train SAC on ``embodiment`` with ``reward``, evaluate it with the ground truth, write ``out_dir/result.json``.
 
+    A learned reward is first scored on the held-out embodiment's test demos (``reward_metrics``,
+    recorded with the demos' dataset id), and must come with its provenance: the datasets it was
+    learned from and the labels it consumed.
+
     Args:
         method: the method's name, recorded in the result (e.g. ``"gt_sac"``, ``"xirl"``).
-        reward: ``None`` for the ground truth, else frames ``(N, frame_size, frame_size, 3)``
-            uint8 -> rewards ``(N,)``, applied to post-step frames.
+        reward: ``None`` for the ground truth, else frames ``(N, S, S, 3)`` uint8 -> rewards
+            ``(N,)`` applied to post-step frames; ``S`` is ``reward.frame_size`` (a
+            ``mqme_bench.rewards.LoadedReward`` has it) or ``reward_info.frame_size``.
         config: the protocol config (``config_for("quick")``, ``config_for("paper", embodiment)``).
         out_dir: the run's folder; rerunning with the same folder resumes a killed run.
         embodiment: the held-out embodiment the policy is trained on.
         seed: run seed in ``[0, MAX_SEED)``.
-        frame_size: pixels of the frames the reward sees.
-        dataset_id: the dataset the reward was learned from (``None`` for the ground truth).
-        labels: the labels the method consumed.
-        metrics_episodes: episodes to score the reward on before training (the held-out
-            embodiment's test demos), stored as ``reward_metrics``; learned rewards only.
+        reward_info: the learned reward's record (kind ``"learned"``, frame size, artefact
+            sha256, learning cost); default from ``reward``'s ``frame_size`` and ``sha256``.
+        datasets: datasets the reward was learned from (role ``"train"``, required for a
+            learned reward) and its goal set (``"goal_set"``).
+        labels: the labels the method consumed (at least one kind for a learned reward).
+        test_demos: the episodes the reward is scored on (default: the held-out embodiment's
+            test demos, ``mqme_bench.data.test_demos``).
+        method_file: the file that produced the run (``results.method_file_info(__file__)``).
+        method_args: the method's own arguments, recorded as they are.
         device: torch device, ``"auto"`` = CUDA if available.
         overwrite: replace a finished result and discard checkpoints in ``out_dir``.
         progress: show a progress bar with the latest evaluation.
@@ -589,9 +630,26 @@ def run(
             ``out_dir/videos/eval_step<step>.mp4``.
     """
     emb = get_embodiment(embodiment)
-    _check_run(config, emb, seed, frame_size)
-    if metrics_episodes is not None and reward is None:
-        raise ValueError("metrics_episodes scores a learned reward; the ground truth has none to score")
+    _check_run(config, emb, seed)
+    datasets = list(datasets)
+    if reward is None:
+        if reward_info is not None or datasets or labels or test_demos is not None:
+            raise ValueError("the ground-truth reward takes no reward_info, datasets, labels or test_demos")
+        reward_info = RewardInfo(kind="ground_truth")
+    else:
+        if reward_info is None:
+            reward_info = RewardInfo(
+                kind="learned", frame_size=reward_frame_size(reward), artefact_sha256=getattr(reward, "sha256", None)
+            )
+        reward_info = replace(reward_info, frame_size=reward_frame_size(reward, reward_info.frame_size))
+        _check_provenance(reward_info, datasets, labels)
+        if test_demos is None:
+            test_demos = held_out_test_demos(emb.name)
+        if len(test_demos) < 2:
+            raise ValueError(f"test_demos must hold at least 2 episodes, got {len(test_demos)}")
+        if any(e.embodiment != emb.name for e in test_demos):
+            raise ValueError(f"test_demos must all be of the held-out embodiment {emb.name!r}")
+        datasets.append(DatasetUsed(test_demos[0].dataset_id, "test_demos"))
     out = Path(out_dir)
     result_path, ckpt_dir = out / RESULT_FILE, out / CHECKPOINTS
     if overwrite:
@@ -606,14 +664,15 @@ def run(
         "config": config.to_dict(),
         "embodiment": emb.name,
         "seed": seed,
-        "reward_kind": "ground_truth" if reward is None else "learned",
-        "frame_size": None if reward is None else frame_size,
+        "reward": asdict(reward_info),
     }
-    venv = make_training_env(emb.name, config, seed, reward, frame_size)
+    venv = make_training_env(emb.name, config, seed, reward, reward_info.frame_size)
     resumed = _load_checkpoint(ckpt_dir, identity, venv, device)
     if resumed is None:
         model = _new_model(config, venv, seed, device)
-        metrics = None if metrics_episodes is None else reward_metrics(reward, metrics_episodes, size=frame_size)
+        metrics = None
+        if reward is not None:
+            metrics = reward_metrics(reward, test_demos, size=reward_info.frame_size)  # type: ignore[arg-type]
         state: dict[str, Any] = {
             "identity": identity,
             "curve": [],
@@ -635,17 +694,19 @@ def run(
     def result(status: str) -> Result:
         return Result(
             method=method,
+            stage="rl",
             config=config.to_dict(),
             embodiment=emb.name,
             seed=seed,
-            reward_kind=identity["reward_kind"],
-            frame_size=identity["frame_size"],
+            reward=reward_info,
             curve=tuple(state["curve"]),
             wall_time_s=wall_before + time.perf_counter() - started,
             hardware=hardware,
             status=status,
-            dataset_id=dataset_id,
+            datasets=tuple(datasets),
             labels=tuple(labels),
+            method_file=method_file,
+            method_args=dict(method_args or {}),
             reward_metrics=state["reward_metrics"],
             resumed_at=tuple(state["resumed_at"]),
             git_commit=git_commit,
@@ -722,8 +783,7 @@ def run_random_policy(
         config=config.to_dict(),
         embodiment=get_embodiment(embodiment).name,
         seed=seed,
-        reward_kind="none",
-        frame_size=None,
+        reward=RewardInfo(kind="none"),
         curve=(point,),
         wall_time_s=time.perf_counter() - started,
         hardware=results.hardware_info("cpu"),

@@ -1,34 +1,55 @@
-"""Results files: one versioned JSON document per (method, config, held-out embodiment, seed) run.
+"""Results files: one versioned JSON document per (method, stage, config, held-out embodiment, seed) run.
 
 Every write and every read validates the document against ``SCHEMA_VERSION`` and raises a
 ``ResultsError`` that lists each problem by its path (``curve[3].eval_score: ...``). Writes
 are atomic (a temporary file beside the target, then ``os.replace``), so a reader never sees
 half a file, and a finished result is never replaced unless ``overwrite=True``. The JSON is
-strict: no NaN or Infinity (undefined metrics are ``null``).
+strict: no NaN or Infinity (undefined metrics are ``null``). Version 1 files still read: they
+are upgraded on reading (``stage`` "rl", their ``dataset`` becomes the one ``datasets`` entry
+with role "train", the new reward fields null).
 
-Schema, version 1 (all keys required, no others):
+Two stages write results. ``stage: "reward"`` is a reward-learning run: no policy, an empty
+curve, the learned reward's quality on the held-out test demos in ``reward_metrics``.
+``stage: "rl"`` is the protocol's SAC run (ground truth, learned reward or the random policy).
+
+Schema, version 2 (all keys required, no others):
 
 | key | type | content |
 |---|---|---|
-| ``schema_version`` | int | 1 |
+| ``schema_version`` | int | 2 |
 | ``status`` | ``"running"`` / ``"finished"`` | a running file is rewritten at each checkpoint |
 | ``method`` | str | e.g. ``"gt_sac"``, ``"xirl"``, ``"random"`` |
+| ``stage`` | ``"reward"`` / ``"rl"`` | reward learning only, or SAC on the held-out embodiment |
 | ``config`` | object | the protocol config: ``name`` plus every field (numbers, strings, bools, lists) |
-| ``embodiment`` | str | the held-out embodiment the policy was trained on |
+| ``embodiment`` | str | the held-out embodiment |
 | ``seed`` | int | the run's seed |
-| ``reward`` | object | ``kind`` (``"ground_truth"``, ``"learned"``, ``"none"``), ``frame_size`` (int or null) |
-| ``dataset`` | object or null | ``id`` and ``version`` of the dataset the reward was learned from |
+| ``reward`` | object | ``RewardInfo``: ``kind``, ``frame_size``, ``artefact_sha256``, learning cost (below) |
+| ``datasets`` | list | per dataset used: ``id``, ``version``, ``role`` (one of ``DATASET_ROLES``, below) |
 | ``labels`` | list | per kind of label consumed: ``type``, ``count``, ``params`` |
+| ``method_file`` | object or null | the file that produced the result: ``path``, ``sha256``, ``git_clean`` (below) |
+| ``method_args`` | object | the method's own arguments (its ``Args`` beyond the shared run and protocol fields) |
 | ``package_version`` | str | ``mqme_bench.__version__`` |
-| ``git_commit`` | str or null | the checkout's commit, if it is a git checkout |
-| ``git_dirty`` | bool or null | whether the checkout had uncommitted changes |
-| ``curve`` | list | ``step`` (env steps, strictly increasing), ``eval_score``, ``eval_return`` (below) |
-| ``final`` | object or null | the last curve point; required when finished |
-| ``reward_metrics`` | object or null | ``metrics.RewardMetrics`` fields |
+| ``git_commit`` | str or null | commit of the mqme-bench checkout the package runs from (null if installed) |
+| ``git_dirty`` | bool or null | whether that checkout had changes, untracked files included |
+| ``curve`` | list | ``step`` (env steps, increasing), ``eval_score``, ``eval_return``; empty in a reward stage |
+| ``final`` | object or null | the last curve point; required when an RL result is finished |
+| ``reward_metrics`` | object or null | ``metrics.RewardMetrics`` fields; required for a learned reward |
 | ``wall_time_s`` | number | seconds of the run, summed over resumed segments (work lost in a crash excluded) |
 | ``resumed_at`` | list of int | steps at which the run was resumed from a checkpoint |
 | ``hardware`` | object | ``HARDWARE_KEYS``: platform, python, cpu, cpu_count, device, gpu, torch, torch_threads |
 | ``created`` | str | ISO 8601 time of writing, UTC |
+
+``reward``: ``kind`` is ``"ground_truth"``, ``"learned"`` or ``"none"`` (the random policy);
+``frame_size`` the pixels the reward reads (null unless learned); ``artefact_sha256`` the sha256
+of the reward artefact file (``mqme_bench.rewards``); ``learning_wall_time_s`` and
+``learning_images`` the seconds and images reward learning took. ``datasets[].role``:
+``"train"`` (the reward was learned from it), ``"goal_set"`` (goal frames came from it),
+``"test_demos"`` (the reward was scored on it). ``method_file.path`` is relative to the package
+checkout when the file lies inside it; ``git_clean`` says it is tracked and unmodified there
+(null outside a checkout).
+
+A learned reward cannot go without provenance: its results name a ``"train"`` dataset, the
+labels it consumed (at least one kind) and a ``"test_demos"`` dataset with ``reward_metrics``.
 
 ``eval_score`` is the mean over evaluation episodes of the final fraction of blocks in the goal
 (X-MAGICAL's ``eval_score``, in [0, 1]); ``eval_return`` the mean ground-truth return.
@@ -36,6 +57,7 @@ Schema, version 1 (all keys required, no others):
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -56,21 +78,29 @@ from mqme_bench.data.cards import ID_PATTERN
 from mqme_bench.envs.embodiments import EMBODIMENTS
 from mqme_bench.metrics import RewardMetrics
 
-SCHEMA_VERSION: Final = 1
+SCHEMA_VERSION: Final = 2
+READABLE_VERSIONS: Final = (1, 2)
 STATUSES: Final = ("running", "finished")
+STAGES: Final = ("reward", "rl")
 REWARD_KINDS: Final = ("ground_truth", "learned", "none")
+DATASET_ROLES: Final = ("train", "goal_set", "test_demos")
 NAME_PATTERN: Final = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+SHA256_PATTERN: Final = re.compile(r"^[0-9a-f]{64}$")
 HARDWARE_KEYS: Final = ("platform", "python", "cpu", "cpu_count", "device", "gpu", "torch", "torch_threads")
+REWARD_KEYS: Final = ("kind", "frame_size", "artefact_sha256", "learning_wall_time_s", "learning_images")
 TOP_KEYS: Final = (
     "schema_version",
     "status",
     "method",
+    "stage",
     "config",
     "embodiment",
     "seed",
     "reward",
-    "dataset",
+    "datasets",
     "labels",
+    "method_file",
+    "method_args",
     "package_version",
     "git_commit",
     "git_dirty",
@@ -130,21 +160,59 @@ def jsonable(value: Any) -> Any:
 
 
 @dataclass(frozen=True)
+class RewardInfo:
+    """The reward a run used: its kind, its frame size in pixels and, for a learned reward, how it was learned.
+
+    ``artefact_sha256`` names the reward artefact file (``mqme_bench.rewards``); the learning
+    cost is ``learning_wall_time_s`` seconds and ``learning_images`` images through the model.
+    """
+
+    kind: str
+    frame_size: int | None = None
+    artefact_sha256: str | None = None
+    learning_wall_time_s: float | None = None
+    learning_images: int | None = None
+
+
+@dataclass(frozen=True)
+class DatasetUsed:
+    """A dataset a run used, by ``id`` (``name-vN``) and ``role`` (one of ``DATASET_ROLES``)."""
+
+    id: str
+    role: str
+
+    @property
+    def version(self) -> int:
+        return _version(self.id)
+
+
+@dataclass(frozen=True)
+class MethodFile:
+    """The file that produced a result: ``path``, its ``sha256`` and whether git has it tracked and unmodified."""
+
+    path: str
+    sha256: str
+    git_clean: bool | None
+
+
+@dataclass(frozen=True)
 class Result:
-    """A run's result; ``to_dict()`` is the JSON document described in the module docstring."""
+    """A run's result; ``to_dict()`` is the JSON document of the module docstring, attribute for key."""
 
     method: str
     config: dict[str, Any]
     embodiment: str
     seed: int
-    reward_kind: str
-    frame_size: int | None
+    reward: RewardInfo
     curve: tuple[EvalPoint, ...]
     wall_time_s: float
     hardware: dict[str, Any]
+    stage: str = "rl"
     status: str = "finished"
-    dataset_id: str | None = None
+    datasets: tuple[DatasetUsed, ...] = ()
     labels: tuple[LabelsUsed, ...] = ()
+    method_file: MethodFile | None = None
+    method_args: dict[str, Any] = field(default_factory=dict)
     reward_metrics: RewardMetrics | None = None
     resumed_at: tuple[int, ...] = ()
     package_version: str = mqme_bench.__version__
@@ -156,6 +224,7 @@ class Result:
         # Hold exactly what the JSON holds, so a result equals itself read back.
         object.__setattr__(self, "config", jsonable(self.config))
         object.__setattr__(self, "hardware", jsonable(self.hardware))
+        object.__setattr__(self, "method_args", jsonable(self.method_args))
         if not self.created:
             object.__setattr__(self, "created", datetime.now(UTC).isoformat(timespec="seconds"))
 
@@ -163,18 +232,25 @@ class Result:
     def final(self) -> EvalPoint | None:
         return self.curve[-1] if self.curve else None
 
+    def dataset(self, role: str) -> str | None:
+        """The id of the dataset used in ``role``, or None."""
+        return next((d.id for d in self.datasets if d.role == role), None)
+
     def to_dict(self) -> dict[str, Any]:
         final = self.final
         return {
             "schema_version": SCHEMA_VERSION,
             "status": self.status,
             "method": self.method,
+            "stage": self.stage,
             "config": self.config,
             "embodiment": self.embodiment,
             "seed": self.seed,
-            "reward": {"kind": self.reward_kind, "frame_size": self.frame_size},
-            "dataset": self._dataset(),
+            "reward": asdict(self.reward),
+            "datasets": [{"id": d.id, "version": d.version, "role": d.role} for d in self.datasets],
             "labels": [jsonable(asdict(lb)) for lb in self.labels],
+            "method_file": None if self.method_file is None else asdict(self.method_file),
+            "method_args": self.method_args,
             "package_version": self.package_version,
             "git_commit": self.git_commit,
             "git_dirty": self.git_dirty,
@@ -187,27 +263,27 @@ class Result:
             "created": self.created,
         }
 
-    def _dataset(self) -> dict[str, Any] | None:
-        return None if self.dataset_id is None else {"id": self.dataset_id, "version": _version(self.dataset_id)}
-
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "result") -> Result:
-        """Validate ``data`` (``ResultsError`` naming ``source``) and build the result."""
+        """Validate ``data`` (``ResultsError`` naming ``source``; version 1 is upgraded first) and build the result."""
         validate(data, source)
-        metrics = data["reward_metrics"]
+        data = upgrade(data, source)
+        metrics, method_file = data["reward_metrics"], data["method_file"]
         return cls(
             method=data["method"],
+            stage=data["stage"],
             config=dict(data["config"]),
             embodiment=data["embodiment"],
             seed=data["seed"],
-            reward_kind=data["reward"]["kind"],
-            frame_size=data["reward"]["frame_size"],
+            reward=RewardInfo(**data["reward"]),
             curve=tuple(EvalPoint(**p) for p in data["curve"]),
             wall_time_s=float(data["wall_time_s"]),
             hardware=dict(data["hardware"]),
             status=data["status"],
-            dataset_id=None if data["dataset"] is None else data["dataset"]["id"],
+            datasets=tuple(DatasetUsed(d["id"], d["role"]) for d in data["datasets"]),
             labels=tuple(LabelsUsed(**lb) for lb in data["labels"]),
+            method_file=None if method_file is None else MethodFile(**method_file),
+            method_args=dict(data["method_args"]),
             reward_metrics=None if metrics is None else RewardMetrics(**metrics),
             resumed_at=tuple(data["resumed_at"]),
             package_version=data["package_version"],
@@ -219,6 +295,24 @@ class Result:
 
 def _version(dataset_id: str) -> int:
     return int(dataset_id.rsplit("-v", 1)[1])
+
+
+def upgrade(data: Any, source: str = "result") -> Any:
+    """A version 1 document as version 2 (a new dict); any other input is returned as it is.
+
+    Version 1 results predate the provenance rules: ``validate`` does not require of them what
+    version 1 could not record.
+    """
+    if not isinstance(data, Mapping) or data.get("schema_version") != 1:
+        return data
+    out = {k: v for k, v in data.items() if k != "dataset"}
+    dataset = data.get("dataset")
+    reward = data.get("reward")
+    if isinstance(reward, Mapping):
+        reward = {"artefact_sha256": None, "learning_wall_time_s": None, "learning_images": None, **reward}
+    datasets = [{**dataset, "role": "train"}] if isinstance(dataset, Mapping) else []
+    extra = {"stage": "rl", "reward": reward, "datasets": datasets, "method_file": None, "method_args": {}}
+    return {**out, **extra, "schema_version": 2}
 
 
 # ---- validation ------------------------------------------------------------------------------
@@ -297,16 +391,96 @@ def _check_metrics(c: _Checker, metrics: Any) -> None:
             c.check(_is_int(v) and v >= 0, path, "an int >= 0", v)
 
 
+def _check_reward(c: _Checker, reward: Any) -> None:
+    if not c.keys(reward, "reward", REWARD_KEYS):
+        return
+    c.check(reward["kind"] in REWARD_KINDS, "reward.kind", f"one of {list(REWARD_KINDS)}", reward["kind"])
+    size = reward["frame_size"]
+    c.check(size is None or (_is_int(size) and size >= 8), "reward.frame_size", "null or an int >= 8", size)
+    sha = reward["artefact_sha256"]
+    ok = sha is None or (isinstance(sha, str) and bool(SHA256_PATTERN.match(sha)))
+    c.check(ok, "reward.artefact_sha256", "null or a sha256 hex digest", sha)
+    wall, images = reward["learning_wall_time_s"], reward["learning_images"]
+    c.check(wall is None or (_is_num(wall) and wall >= 0), "reward.learning_wall_time_s", "null or >= 0", wall)
+    c.check(images is None or (_is_int(images) and images >= 0), "reward.learning_images", "null or >= 0", images)
+
+
+def _check_datasets(c: _Checker, datasets: Any) -> list[str]:
+    """The roles present; every entry checked."""
+    roles: list[str] = []
+    if not c.check(isinstance(datasets, list), "datasets", "a list", datasets):
+        return roles
+    for k, d in enumerate(datasets):
+        path = f"datasets[{k}]"
+        if not c.keys(d, path, ("id", "version", "role")):
+            continue
+        ds_id = d["id"]
+        if c.check(isinstance(ds_id, str) and bool(ID_PATTERN.match(ds_id)), f"{path}.id", "an id like 'x-v0'", ds_id):
+            want = _version(ds_id)
+            c.check(d["version"] == want, f"{path}.version", f"{want} (the id's version)", d["version"])
+        if c.check(d["role"] in DATASET_ROLES, f"{path}.role", f"one of {list(DATASET_ROLES)}", d["role"]):
+            roles.append(d["role"])
+    return roles
+
+
+def _check_labels(c: _Checker, labels: Any) -> None:
+    if not c.check(isinstance(labels, list), "labels", "a list", labels):
+        return
+    for k, lb in enumerate(labels):
+        if c.keys(lb, f"labels[{k}]", ("type", "count", "params")):
+            c.check(isinstance(lb["type"], str) and lb["type"] != "", f"labels[{k}].type", "a string", lb["type"])
+            c.check(_is_int(lb["count"]) and lb["count"] >= 0, f"labels[{k}].count", "an int >= 0", lb["count"])
+            c.check(isinstance(lb["params"], Mapping), f"labels[{k}].params", "an object", lb["params"])
+            c.check(_is_json_data(lb["params"]), f"labels[{k}].params", "strict JSON data", lb["params"])
+
+
+def _check_method_file(c: _Checker, method_file: Any) -> None:
+    if method_file is None or not c.keys(method_file, "method_file", ("path", "sha256", "git_clean")):
+        return
+    path, sha, clean = method_file["path"], method_file["sha256"], method_file["git_clean"]
+    c.check(isinstance(path, str) and path != "", "method_file.path", "a path", path)
+    c.check(isinstance(sha, str) and bool(SHA256_PATTERN.match(sha)), "method_file.sha256", "a sha256 digest", sha)
+    c.check(clean in (None, True, False), "method_file.git_clean", "null or a bool", clean)
+
+
+def _check_stage(c: _Checker, data: Mapping[str, Any], roles: list[str], provenance: bool) -> None:
+    get = data.get
+    stage, curve, reward = get("stage"), get("curve"), get("reward")
+    kind = reward.get("kind") if isinstance(reward, Mapping) else None
+    if not c.check(stage in STAGES, "stage", f"one of {list(STAGES)}", stage):
+        return
+    if stage == "reward":
+        c.check(kind == "learned", "reward.kind", "'learned' in a reward-stage result", kind)
+        c.check(curve == [], "curve", "empty in a reward-stage result (no policy is trained)", curve)
+    elif get("status") == "finished" and not (isinstance(curve, list) and curve):
+        c.fail("curve", "a finished result needs at least one evaluation")
+    if kind == "learned" and provenance:
+        if "train" not in roles:
+            c.fail("datasets", "a learned reward must name the dataset it was learned from (role 'train')")
+        if not get("labels"):
+            c.fail("labels", "a learned reward must record the labels it consumed")
+        if get("reward_metrics") is None or "test_demos" not in roles:
+            c.fail("reward_metrics", "a learned reward must be scored on the held-out test demos (role 'test_demos')")
+    elif kind != "learned" and get("reward_metrics") is not None:
+        c.fail("reward_metrics", f"must be null for a {kind} reward (only a learned reward is scored)")
+
+
 def validate(data: Any, source: str = "result") -> None:
-    """Check ``data`` against schema version ``SCHEMA_VERSION``; ``ResultsError`` listing every problem."""
+    """Check ``data`` against schema version ``SCHEMA_VERSION``; ``ResultsError`` listing every problem.
+
+    Version 1 documents are checked as ``upgrade`` turns them into version 2.
+    """
     c = _Checker()
     if not isinstance(data, Mapping):
         raise ResultsError(f"{source}: a result must be a JSON object, got {type(data).__name__}")
     version = data.get("schema_version")
-    if version != SCHEMA_VERSION:
+    if not _is_int(version) or version not in READABLE_VERSIONS:
         raise ResultsError(
-            f"{source}: schema_version is {version!r}; this mqme-bench {mqme_bench.__version__} reads {SCHEMA_VERSION}"
+            f"{source}: schema_version is {version!r}; this mqme-bench {mqme_bench.__version__} reads "
+            f"{' and '.join(map(str, READABLE_VERSIONS))}"
         )
+    provenance = version >= 2
+    data = upgrade(data, source)
     complete = c.keys(data, "(top level)", TOP_KEYS)
     get = data.get
     c.check(get("status") in STATUSES, "status", f"one of {list(STATUSES)}", get("status"))
@@ -319,27 +493,14 @@ def validate(data: Any, source: str = "result") -> None:
         for k, v in config.items():
             c.check(_is_json_data(v) and not isinstance(v, Mapping), f"config.{k}", "a JSON scalar or list", v)
     emb = get("embodiment")
-    c.check(emb in EMBODIMENTS, "embodiment", f"one of {sorted(EMBODIMENTS)}", emb)
+    c.check(isinstance(emb, str) and emb in EMBODIMENTS, "embodiment", f"one of {sorted(EMBODIMENTS)}", emb)
     c.check(_is_int(get("seed")) and get("seed") >= 0, "seed", "an int >= 0", get("seed"))
-    reward = get("reward")
-    if c.keys(reward, "reward", ("kind", "frame_size")):
-        c.check(reward["kind"] in REWARD_KINDS, "reward.kind", f"one of {list(REWARD_KINDS)}", reward["kind"])
-        size = reward["frame_size"]
-        c.check(size is None or (_is_int(size) and size >= 8), "reward.frame_size", "null or an int >= 8", size)
-    dataset = get("dataset")
-    if dataset is not None and c.keys(dataset, "dataset", ("id", "version")):
-        ds_id = dataset["id"]
-        if c.check(isinstance(ds_id, str) and bool(ID_PATTERN.match(ds_id)), "dataset.id", "an id like 'x-v0'", ds_id):
-            want = _version(ds_id)
-            c.check(dataset["version"] == want, "dataset.version", f"{want} (the id's version)", dataset["version"])
-    labels = get("labels")
-    if c.check(isinstance(labels, list), "labels", "a list", labels):
-        for k, lb in enumerate(labels):
-            if c.keys(lb, f"labels[{k}]", ("type", "count", "params")):
-                c.check(isinstance(lb["type"], str) and lb["type"] != "", f"labels[{k}].type", "a string", lb["type"])
-                c.check(_is_int(lb["count"]) and lb["count"] >= 0, f"labels[{k}].count", "an int >= 0", lb["count"])
-                c.check(isinstance(lb["params"], Mapping), f"labels[{k}].params", "an object", lb["params"])
-                c.check(_is_json_data(lb["params"]), f"labels[{k}].params", "strict JSON data", lb["params"])
+    _check_reward(c, get("reward"))
+    roles = _check_datasets(c, get("datasets"))
+    _check_labels(c, get("labels"))
+    _check_method_file(c, get("method_file"))
+    args = get("method_args")
+    c.check(isinstance(args, Mapping) and _is_json_data(args), "method_args", "an object of JSON data", args)
     c.check(isinstance(get("package_version"), str), "package_version", "a string", get("package_version"))
     commit = get("git_commit")
     c.check(commit is None or bool(re.fullmatch(r"[0-9a-f]{40}", str(commit))), "git_commit", "null or a sha", commit)
@@ -347,10 +508,9 @@ def validate(data: Any, source: str = "result") -> None:
     _check_curve(c, get("curve"))
     curve, final = get("curve"), get("final")
     last = curve[-1] if isinstance(curve, list) and curve else None
-    if get("status") == "finished" and not (isinstance(curve, list) and curve):
-        c.fail("curve", "a finished result needs at least one evaluation")
     c.check(final == last, "final", f"the last curve point {last!r}", final)
     _check_metrics(c, get("reward_metrics"))
+    _check_stage(c, data, roles, provenance)
     wall = get("wall_time_s")
     c.check(_is_num(wall) and wall >= 0, "wall_time_s", "a number >= 0", wall)
     resumed = get("resumed_at")
@@ -426,24 +586,57 @@ def check_writable(path: str | os.PathLike) -> None:
 # ---- provenance ------------------------------------------------------------------------------
 
 
-def git_state(where: str | os.PathLike | None = None) -> tuple[str | None, bool | None]:
-    """(commit, dirty) of the git checkout holding ``where`` (default: this package); (None, None) if none."""
-    cwd = Path(where) if where is not None else Path(__file__).resolve().parent
+def package_checkout() -> Path | None:
+    """The root of the mqme-bench source checkout this package runs from, or None (an installed release).
+
+    It is the folder above the ``mqme_bench`` package when that folder holds this project's
+    ``pyproject.toml`` and a ``.git``: a virtual environment or a dependency inside someone
+    else's repository never makes that repository's commit ours.
+    """
+    root = Path(__file__).resolve().parent.parent
     try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True, timeout=10
-        ).stdout.strip()
-        status = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=cwd,
-            capture_output=True,
-            text=True,
-            check=True,
-            timeout=10,
-        ).stdout
+        if (root / ".git").exists() and 'name = "mqme-bench"' in (root / "pyproject.toml").read_text():
+            return root
+    except OSError:
+        pass
+    return None
+
+
+def _git(root: Path, *args: str) -> str:
+    done = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True, timeout=10)
+    return done.stdout
+
+
+def git_state(root: str | os.PathLike | None = None) -> tuple[str | None, bool | None]:
+    """(commit, dirty) of the mqme-bench checkout (default: ``package_checkout()``); (None, None) if there is none.
+
+    Dirty counts uncommitted changes and untracked files that are not ignored.
+    """
+    folder = Path(root) if root is not None else package_checkout()
+    if folder is None:
+        return None, None
+    try:
+        commit = _git(folder, "rev-parse", "HEAD").strip()
+        status = _git(folder, "status", "--porcelain", "--untracked-files=normal")
     except (OSError, subprocess.SubprocessError):
         return None, None
     return commit, bool(status.strip())
+
+
+def method_file_info(path: str | os.PathLike) -> MethodFile:
+    """The sha256 of ``path`` and whether it is tracked and unmodified in the package checkout (None outside it)."""
+    path = Path(path).resolve()
+    sha = hashlib.sha256(path.read_bytes()).hexdigest()
+    root = package_checkout()
+    if root is None or not path.is_relative_to(root):
+        return MethodFile(path=path.name, sha256=sha, git_clean=None)
+    rel = str(path.relative_to(root))
+    try:
+        tracked = _git(root, "ls-files", "--", rel).strip() == rel
+        changed = _git(root, "status", "--porcelain", "--", rel).strip() != ""
+    except (OSError, subprocess.SubprocessError):
+        return MethodFile(path=rel, sha256=sha, git_clean=None)
+    return MethodFile(path=rel, sha256=sha, git_clean=tracked and not changed)
 
 
 def _cpu_name() -> str:

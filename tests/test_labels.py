@@ -1,4 +1,5 @@
-"""Labelers: deterministic, faithful to their definitions, and blind to the held-out embodiment."""
+"""Labelers: deterministic, faithful to their definitions, blind to the held-out embodiment, and
+independent of input order: no label depends on where an episode or an embodiment sits in the input."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 
 from mqme_bench.data import (
+    LABELER_VERSION,
     Episode,
     EpisodeSet,
     LeakageError,
@@ -75,6 +77,7 @@ def test_preferences_are_cross_embodiment_distinct_and_seeded():
     assert (emb[a.first] != emb[a.second]).all()
     assert len({tuple(sorted(p)) for p in zip(a.first, a.second)}) == 1000
     assert a.params["teacher"]["beta"] == float("inf") and a.params["held_out"] == "mediumstick"
+    assert a.params["pairing"] == "cross" and "cross_embodiment" not in a.params
 
 
 def test_the_held_out_embodiment_can_never_be_labelled():
@@ -138,3 +141,131 @@ def test_bad_teacher_settings_are_rejected():
     for kwargs in ({"beta": 0.0}, {"mistake_rate": 0.7}, {"gamma": 0.0}, {"tie_margin": -1.0}):
         with pytest.raises(ValueError):
             Teacher(**kwargs)
+
+
+def _shuffled(episodes: EpisodeSet, seed: int = 1) -> EpisodeSet:
+    """The same episodes in a random order (embodiments interleaved, none first)."""
+    return EpisodeSet([episodes[int(i)] for i in np.random.default_rng(seed).permutation(len(episodes))])
+
+
+def _keys(episodes: EpisodeSet, idx) -> list[tuple]:
+    return [episodes[int(i)].key for i in idx]
+
+
+def test_every_labeler_records_its_version():
+    episodes = _episodes(30)
+    assert LABELER_VERSION == 2
+    for labels in (
+        preference_pairs(episodes, held_out="mediumstick", n_pairs=10),
+        ranked_triplets(episodes, held_out="mediumstick", n_triplets=10),
+        goal_set(episodes, held_out="mediumstick"),
+    ):
+        assert labels.params["labeler_version"] == LABELER_VERSION
+
+
+def test_permuting_the_input_changes_no_labels_content():
+    episodes = _episodes()
+    shuffled = _shuffled(episodes)
+    teacher = Teacher(beta=5.0, mistake_rate=0.1, gamma=0.95)
+    for pairing in ("cross", "same", "combined"):
+        a = preference_pairs(episodes, held_out="mediumstick", n_pairs=2000, seed=2, pairing=pairing, teacher=teacher)
+        b = preference_pairs(shuffled, held_out="mediumstick", n_pairs=2000, seed=2, pairing=pairing, teacher=teacher)
+        assert list(zip(_keys(episodes, a.first), _keys(episodes, a.second), a.p_first, strict=True)) == list(
+            zip(_keys(shuffled, b.first), _keys(shuffled, b.second), b.p_first, strict=True)
+        )
+    a = ranked_triplets(episodes, held_out="mediumstick", n_triplets=2000, seed=2)
+    b = ranked_triplets(shuffled, held_out="mediumstick", n_triplets=2000, seed=2)
+    for name in ("best", "middle", "worst"):
+        assert _keys(episodes, getattr(a, name)) == _keys(shuffled, getattr(b, name))
+    for kwargs in ({"bucket_size": 32}, {"n_buckets": 4}):
+        a = quality_buckets(episodes, held_out="mediumstick", seed=2, **kwargs)
+        b = quality_buckets(shuffled, held_out="mediumstick", seed=2, **kwargs)
+        assert [set(_keys(episodes, x)) for x in a] == [set(_keys(shuffled, x)) for x in b]
+    a = goal_set(episodes, held_out="mediumstick", per_embodiment=20)
+    b = goal_set(shuffled, held_out="mediumstick", per_embodiment=20)
+    np.testing.assert_array_equal(a.states, b.states)
+    np.testing.assert_array_equal(a.embodiments, b.embodiments)
+
+
+def test_tied_episodes_of_different_embodiments_land_in_a_bucket_at_random():
+    episodes = _episodes()
+    q = quality_scores(episodes)
+    emb = np.array([e.embodiment for e in episodes])
+    assert (q == 0).sum() > 64 and set(emb[q == 0]) == set(TRAIN)  # bucket 0 is all ties at q = 0
+    zero = {}
+    for seed in (0, 1):
+        bottom = quality_buckets(episodes, held_out="mediumstick", bucket_size=32, seed=seed)[0]
+        assert (q[bottom] == 0).all() and set(emb[bottom]) == set(TRAIN)
+        zero[seed] = set(bottom.tolist())
+    assert zero[0] != zero[1]  # the seed picks which ties
+
+
+def test_tied_triplet_members_of_different_embodiments_rank_in_either_order():
+    episodes = _episodes()
+    q = quality_scores(episodes)
+    emb = np.array([e.embodiment for e in episodes])
+    t = ranked_triplets(episodes, held_out="mediumstick", n_triplets=2000, seed=0)
+    orders = set()
+    for upper, lower in ((t.best, t.middle), (t.middle, t.worst)):
+        tied = (q[upper] == q[lower]) & (emb[upper] != emb[lower])
+        orders |= set(zip(emb[upper[tied]].tolist(), emb[lower[tied]].tolist(), strict=True))
+    for a, b in itertools.combinations(TRAIN, 2):
+        assert (a, b) in orders and (b, a) in orders
+
+
+def test_leftover_episodes_are_dropped_from_the_bottom_never_the_top():
+    episodes = _episodes()  # 600 = 18 x 32 + 24
+    q = quality_scores(episodes)
+    emb = np.array([e.embodiment for e in episodes])
+    buckets = quality_buckets(episodes, held_out="mediumstick", bucket_size=32)
+    kept = np.concatenate(buckets)
+    assert len(kept) == 576 and len(np.unique(kept)) == 576
+    dropped = np.setdiff1d(np.arange(len(episodes)), kept)
+    assert (q[dropped] == q.min()).all() and len(set(emb[dropped])) > 1
+    assert set(np.flatnonzero(q > q.min())) <= set(kept.tolist())  # every episode above the bottom level is kept
+    assert all(q[a].max() <= q[b].min() for a, b in itertools.pairwise(buckets))
+    assert all(b.dtype == np.int64 for b in buckets)
+    odd = EpisodeSet(list(episodes)[:599])
+    quantile = quality_buckets(odd, held_out="mediumstick", n_buckets=4)
+    assert [len(b) for b in quantile] == [149] * 4
+    assert np.argmax(q[:599]) in np.concatenate(quantile)
+
+
+def test_every_teacher_with_the_same_seed_labels_the_same_pairs():
+    episodes = _episodes()
+    q = quality_scores(episodes)
+    oracle = preference_pairs(episodes, held_out="mediumstick", n_pairs=3000, seed=5)
+    assert (q[oracle.first] != q[oracle.second]).all()
+    for teacher in (
+        Teacher(beta=10.0),
+        Teacher(mistake_rate=0.2),
+        Teacher(gamma=0.9),
+        Teacher(beta=5.0, mistake_rate=0.1, gamma=0.9),
+        Teacher(tie_margin=0.05),
+    ):
+        noisy = preference_pairs(episodes, held_out="mediumstick", n_pairs=3000, seed=5, teacher=teacher)
+        np.testing.assert_array_equal(noisy.first, oracle.first)
+        np.testing.assert_array_equal(noisy.second, oracle.second)
+        assert (noisy.p_first == 0.5).any() == (teacher.tie_margin > 0)
+        assert set(np.unique(noisy.p_first)) <= {0.0, 0.5, 1.0}
+
+
+def test_pairing_chooses_cross_same_or_any_embodiments():
+    episodes = _episodes()
+    emb = np.array([e.embodiment for e in episodes])
+    same = {}
+    for pairing in ("cross", "same", "combined"):
+        labels = preference_pairs(episodes, held_out="mediumstick", n_pairs=2000, pairing=pairing)
+        same[pairing] = (emb[labels.first] == emb[labels.second]).mean()
+        assert labels.params["pairing"] == pairing
+    assert same["cross"] == 0.0 and same["same"] == 1.0 and 0.2 < same["combined"] < 0.5
+    with pytest.raises(ValueError, match="pairing"):
+        preference_pairs(episodes, held_out="mediumstick", n_pairs=10, pairing="mixed")
+    with pytest.raises(ValueError, match="cannot draw"):
+        preference_pairs(episodes.where(["gripper"]), held_out="mediumstick", n_pairs=10, pairing="cross")
+
+
+def test_repeated_episodes_are_refused():
+    episodes = _episodes(10)
+    with pytest.raises(ValueError, match="more than once"):
+        quality_buckets(EpisodeSet([*episodes, episodes[0]]), held_out="mediumstick", n_buckets=2)

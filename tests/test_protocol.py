@@ -14,7 +14,7 @@ from mqme_bench import protocol
 from mqme_bench.data.dataset import Episode
 from mqme_bench.envs.render import get_renderer
 from mqme_bench.protocol import PAPER, ProtocolConfig, config_for
-from mqme_bench.results import read_result
+from mqme_bench.results import DatasetUsed, LabelsUsed, RewardInfo, read_result
 
 TINY = replace(
     PAPER,
@@ -87,7 +87,8 @@ def test_overriding_a_config_renames_it():
         ({"total_steps": 250}, r"total_steps \(250\) must be a multiple of eval_every \(100\)"),
         ({"checkpoint_every": 150}, "checkpoint_every .* must be a multiple of eval_every"),
         ({"n_envs": 3}, r"eval_every \(100\) must be a multiple of n_envs \(3\)"),
-        ({"batch_size": 2000}, "exceeds what the replay buffer can hold"),
+        ({"batch_size": 300}, r"batch_size \(300\) exceeds total_steps \(200\): the replay buffer never holds"),
+        ({"batch_size": 300, "buffer_size": 100}, r"batch_size \(300\) exceeds buffer_size \(100\)"),
         ({"name": "my config"}, "config name 'my config'"),
     ],
 )
@@ -158,7 +159,7 @@ def test_a_tiny_ground_truth_run_writes_a_valid_result_and_tensorboard_logs(tmp_
     result = _run(tmp_path)
     on_disk = read_result(tmp_path / "result.json")
     assert on_disk == result
-    assert result.status == "finished" and result.reward_kind == "ground_truth" and result.frame_size is None
+    assert result.status == "finished" and result.reward == RewardInfo("ground_truth") and result.stage == "rl"
     assert [p.step for p in result.curve] == [0, 100, 200]
     assert ProtocolConfig.from_dict(result.config) == TINY
     assert result.embodiment == "longstick" and result.resumed_at == ()
@@ -240,11 +241,32 @@ def test_a_learned_reward_run_records_its_reward_metrics_and_provenance(tmp_path
             )
         )
     config = replace(TINY, n_envs=2, gradient_steps=2)
-    result = _run(tmp_path, brightness, config=config, frame_size=SIZE, dataset_id="toy-v0", metrics_episodes=episodes)
-    assert result.reward_kind == "learned" and result.frame_size == SIZE
-    assert result.dataset_id == "toy-v0"
+    provenance = {
+        "reward_info": RewardInfo("learned", SIZE),
+        "datasets": [DatasetUsed("toy-v0", "train")],
+        "labels": [LabelsUsed("preferences", 10, {"labeler": "toy"})],
+    }
+    with pytest.raises(ValueError, match="must all be of the held-out embodiment"):
+        _run(tmp_path, brightness, config=config, test_demos=[replace(e, embodiment="gripper") for e in episodes],
+             **provenance)  # fmt: skip
+    result = _run(tmp_path, brightness, config=config, test_demos=episodes, **provenance)
+    assert result.reward == RewardInfo("learned", SIZE)
+    assert result.dataset("train") == "toy-v0" and result.dataset("test_demos") == "toy-v0"
     assert result.reward_metrics is not None and result.reward_metrics.n_episodes == 3
+    assert result.reward_metrics.frame_size == SIZE
     assert read_result(tmp_path / "result.json") == result
+
+
+def test_a_learned_reward_cannot_run_without_provenance_or_a_frame_size(tmp_path):
+    train = [DatasetUsed("toy-v0", "train")]
+    labels = [LabelsUsed("preferences", 10, {})]
+    with pytest.raises(ValueError, match="no frame_size attribute"):
+        _run(tmp_path, brightness, datasets=train, labels=labels)
+    with pytest.raises(ValueError, match="what it was learned from"):
+        _run(tmp_path, brightness, reward_info=RewardInfo("learned", SIZE), labels=labels)
+    with pytest.raises(ValueError, match="the labels it consumed"):
+        _run(tmp_path, brightness, reward_info=RewardInfo("learned", SIZE), datasets=train)
+    assert not tmp_path.joinpath("result.json").exists()
 
 
 def test_run_checks_its_arguments_before_training(tmp_path):
@@ -252,8 +274,8 @@ def test_run_checks_its_arguments_before_training(tmp_path):
         _run(tmp_path, config=replace(TINY, n_envs=2, gradient_steps=2, eval_every=50, checkpoint_every=50))
     with pytest.raises(ValueError, match=r"seed must be an int in \[0, 1000\)"):
         _run(tmp_path, seed=1000)
-    with pytest.raises(ValueError, match="the ground truth has none to score"):
-        _run(tmp_path, metrics_episodes=[])
+    with pytest.raises(ValueError, match="the ground-truth reward takes no"):
+        _run(tmp_path, test_demos=[])
     assert not tmp_path.joinpath("result.json").exists()
 
 

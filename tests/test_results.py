@@ -12,7 +12,18 @@ import pytest
 
 from mqme_bench import results
 from mqme_bench.metrics import RewardMetrics
-from mqme_bench.results import EvalPoint, LabelsUsed, Result, ResultsError, read_result, validate, write_result
+from mqme_bench.results import (
+    DatasetUsed,
+    EvalPoint,
+    LabelsUsed,
+    MethodFile,
+    Result,
+    ResultsError,
+    RewardInfo,
+    read_result,
+    validate,
+    write_result,
+)
 
 
 class _Labels:
@@ -35,13 +46,14 @@ def make_result(**changes) -> Result:
         config={"name": "quick", "total_steps": 10_000, "hidden_sizes": [256, 256], "learning_rate": 3e-4},
         embodiment="mediumstick",
         seed=3,
-        reward_kind="learned",
-        frame_size=112,
+        reward=RewardInfo("learned", 112, "a" * 64, 250.0, 400_000),
         curve=(EvalPoint(0, 0.0, 0.0), EvalPoint(5000, 1 / 3, 12.5), EvalPoint(10_000, 2 / 3, 40.0)),
         wall_time_s=12.5,
         hardware=results.hardware_info("cpu"),
-        dataset_id="mqme-sweep-v0",
+        datasets=(DatasetUsed("mqme-sweep-v0", "train"), DatasetUsed("mqme-sweep-v0", "test_demos")),
         labels=(LabelsUsed.of("preferences", _Labels()),),
+        method_file=MethodFile("algorithms/xrlhf.py", "b" * 64, True),
+        method_args={"lr": 1e-3, "encoder": "cnn"},
         reward_metrics=RewardMetrics(400, 0.8, 0.85, 79_000, 0.4, 250, 112),
         resumed_at=(5000,),
         git_commit="0" * 40,
@@ -58,14 +70,66 @@ def test_a_result_survives_a_round_trip(tmp_path):
     data = json.loads(path.read_text())
     assert data["schema_version"] == results.SCHEMA_VERSION
     assert data["final"] == {"step": 10_000, "eval_score": 2 / 3, "eval_return": 40.0}
-    assert data["dataset"] == {"id": "mqme-sweep-v0", "version": 0}
+    assert data["datasets"][0] == {"id": "mqme-sweep-v0", "version": 0, "role": "train"}
+    assert data["stage"] == "rl" and data["reward"]["artefact_sha256"] == "a" * 64
     assert data["labels"][0]["count"] == 5000
     assert data["labels"][0]["params"]["teacher"]["beta"] == "inf"  # strict JSON has no Infinity
 
 
 def test_the_ground_truth_oracle_needs_no_dataset_labels_or_metrics(tmp_path):
-    result = make_result(reward_kind="ground_truth", frame_size=None, dataset_id=None, labels=(), reward_metrics=None)
+    result = make_result(reward=RewardInfo("ground_truth"), datasets=(), labels=(), reward_metrics=None)
     assert read_result(write_result(result, tmp_path / "r.json")) == result
+
+
+def test_a_reward_stage_result_has_metrics_and_no_curve(tmp_path):
+    result = make_result(stage="reward", curve=())
+    assert read_result(write_result(result, tmp_path / "r.json")) == result
+    with pytest.raises(ResultsError, match="curve: must be empty in a reward-stage result"):
+        validate(make_result(stage="reward").to_dict())
+    with pytest.raises(ResultsError, match=r"reward\.kind: must be 'learned' in a reward-stage result"):
+        validate(
+            make_result(stage="reward", curve=(), reward=RewardInfo("ground_truth"), reward_metrics=None).to_dict()
+        )
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"datasets": (DatasetUsed("mqme-sweep-v0", "test_demos"),)}, "must name the dataset it was learned from"),
+        ({"labels": ()}, "must record the labels it consumed"),
+        ({"reward_metrics": None}, "must be scored on the held-out test demos"),
+        ({"datasets": (DatasetUsed("mqme-sweep-v0", "train"),)}, "must be scored on the held-out test demos"),
+    ],
+)
+def test_a_learned_reward_without_provenance_is_not_a_valid_result(changes, message):
+    with pytest.raises(ResultsError, match=message):
+        validate(make_result(**changes).to_dict())
+
+
+def test_a_ground_truth_result_carries_no_reward_metrics():
+    with pytest.raises(ResultsError, match="reward_metrics: must be null for a ground_truth reward"):
+        validate(make_result(reward=RewardInfo("ground_truth"), datasets=(), labels=()).to_dict())
+
+
+def _version_1(data: dict) -> dict:
+    """The same result as schema version 1 wrote it."""
+    old = {k: v for k, v in data.items() if k not in ("stage", "datasets", "method_file", "method_args")}
+    old["schema_version"] = 1
+    old["reward"] = {"kind": data["reward"]["kind"], "frame_size": data["reward"]["frame_size"]}
+    train = [d for d in data["datasets"] if d["role"] == "train"]
+    old["dataset"] = {"id": train[0]["id"], "version": train[0]["version"]} if train else None
+    return old
+
+
+def test_version_1_results_still_read(tmp_path):
+    old = _version_1(make_result().to_dict())
+    path = tmp_path / "v1.json"
+    path.write_text(json.dumps(old))
+    result = read_result(path)
+    assert result.stage == "rl" and result.datasets == (DatasetUsed("mqme-sweep-v0", "train"),)
+    assert result.reward == RewardInfo("learned", 112) and result.method_file is None
+    bare = _version_1(make_result(datasets=(), labels=(), reward_metrics=None).to_dict())
+    validate(bare)  # version 1 could not record provenance; it is not required of it
 
 
 def _valid() -> dict:
@@ -100,7 +164,12 @@ def _set(path: str, value):
         (_set("curve.0.eval_return", KeyError), r"curve\[0\]: missing key\(s\) \['eval_return'\]"),
         (_set("final.eval_score", 0.5), "final: must be the last curve point"),
         (_set("reward.kind", "pixels"), "reward.kind: must be one of"),
-        (_set("dataset.version", 1), r"dataset\.version: must be 0 \(the id's version\)"),
+        (_set("reward.artefact_sha256", "abc"), "reward.artefact_sha256: must be null or a sha256"),
+        (_set("stage", "pretrain"), r"stage: must be one of \['reward', 'rl'\]"),
+        (_set("datasets.0.version", 1), r"datasets\[0\]\.version: must be 0 \(the id's version\)"),
+        (_set("datasets.0.role", "eval"), r"datasets\[0\]\.role: must be one of"),
+        (_set("method_file.sha256", "x"), "method_file.sha256: must be a sha256 digest"),
+        (_set("embodiment", ["x"]), "embodiment: must be one of"),
         (_set("labels.0.count", -5), r"labels\[0\]\.count: must be an int >= 0"),
         (
             _set("reward_metrics.kendall_tau", 1.2),
@@ -137,8 +206,8 @@ def test_every_problem_is_listed_at_once():
 
 def test_a_newer_schema_version_is_refused_by_name():
     data = _valid()
-    data["schema_version"] = 2
-    with pytest.raises(ResultsError, match=r"schema_version is 2; this mqme-bench .* reads 1"):
+    data["schema_version"] = 3
+    with pytest.raises(ResultsError, match=r"schema_version is 3; this mqme-bench .* reads 1 and 2"):
         validate(data)
 
 
@@ -213,6 +282,35 @@ def test_provenance_outside_a_git_checkout_is_null(tmp_path):
     assert results.git_state(tmp_path) == (None, None)
     commit, dirty = results.git_state()
     assert (commit is None and dirty is None) or (len(commit) == 40 and dirty in (True, False))
+
+
+def test_a_foreign_repository_is_never_taken_for_the_package_checkout(tmp_path, monkeypatch):
+    import subprocess
+
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    (tmp_path / "pyproject.toml").write_text('[project]\nname = "someone-else"\n')
+    fake = tmp_path / "mqme_bench" / "results.py"
+    fake.parent.mkdir()
+    fake.write_text("")
+    monkeypatch.setattr(results, "__file__", str(fake))
+    assert results.package_checkout() is None
+    assert results.git_state() == (None, None)
+
+
+def test_a_method_file_is_hashed_and_an_untracked_one_is_not_clean(tmp_path):
+    script = tmp_path / "my_method.py"
+    script.write_text("print('hi')\n")
+    info = results.method_file_info(script)
+    assert info.sha256 == __import__("hashlib").sha256(b"print('hi')\n").hexdigest()
+    assert info.git_clean is None  # outside the package checkout
+    root = results.package_checkout()
+    if root is not None:
+        new = root / "algorithms" / "_untracked_probe.py"
+        new.write_text("x = 1\n")
+        try:
+            assert results.method_file_info(new).git_clean is False
+        finally:
+            new.unlink()
     info = results.hardware_info("cpu")
     assert set(info) == set(results.HARDWARE_KEYS) and info["cpu_count"] >= 1
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 from mqme_bench.data.cards import DatasetCard, dataset_ids, get_card
 from mqme_bench.data.dataset import DatasetError, Episode, EpisodeSet, data_root, load, verify
 from mqme_bench.data.labels import (
+    LABELER_VERSION,
+    BucketLabels,
     GoalSet,
     LeakageError,
     PreferenceLabels,
@@ -21,8 +23,13 @@ from mqme_bench.data.labels import (
     quality_scores,
     ranked_triplets,
 )
+from mqme_bench.data.splits import EXPERT_DATASET, MQME_DATASET, load_or_build, test_demos, training_embodiments
 
 __all__ = [
+    "EXPERT_DATASET",
+    "LABELER_VERSION",
+    "MQME_DATASET",
+    "BucketLabels",
     "DatasetCard",
     "DatasetError",
     "Episode",
@@ -37,9 +44,12 @@ __all__ = [
     "get_card",
     "goal_set",
     "load",
+    "load_or_build",
     "preference_pairs",
     "quality_buckets",
     "quality_scores",
     "ranked_triplets",
+    "test_demos",
+    "training_embodiments",
     "verify",
 ]

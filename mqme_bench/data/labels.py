@@ -1,9 +1,16 @@
 """Synthetic labelers over the training embodiments: preferences, ranked triplets, quality buckets, goal sets.
 
-Every labeler is deterministic given its seed and records its parameters in the returned
-labels (``params``), so a results file can say exactly what a method consumed. Every labeler
+Every labeler is deterministic given its seed and records its parameters in the returned labels
+(``params``, with ``labeler_version``), so a results file can say exactly what a method consumed. Every labeler
 takes the ``held_out`` embodiment and refuses episode sets that contain it: the held-out
 embodiment can never appear in a training label.
+
+No label depends on the order of the input or on where an embodiment sits in it. Episodes are
+identified by ``(dataset_id, embodiment, split, episode_id)``; random draws are made over the
+episodes sorted by that identity (then mapped back to input indices), and ties in quality are
+broken by a per-episode random key: the sha256 of the episode's identity and the seed. Tied
+episodes of different embodiments therefore rank in a random (seeded) order, never in input
+order. Permuting the input changes the indices in the labels, not which episodes they name.
 
 Quality score: ``q`` = mean ground-truth reward per step (the original code's convention; it
 keeps the 50-step LongStick comparable with the 100-step embodiments). Higher is better.
@@ -11,9 +18,12 @@ keeps the 50-step LongStick comparable with the 100-step embodiments). Higher is
 
 from __future__ import annotations
 
+import hashlib
 import math
+from collections import Counter
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,6 +31,13 @@ from numpy.typing import NDArray
 from mqme_bench.data.dataset import EpisodeSet
 from mqme_bench.envs.embodiments import get_embodiment
 from mqme_bench.envs.render import SceneStyle, get_renderer
+
+# Bumped whenever a labeler's output for the same input and seed changes; recorded in ``params``.
+# 2: identity-keyed draws and tie-breaks, ``pairing``, one pair set for every teacher, buckets
+# drop their leftovers from the bottom.
+LABELER_VERSION = 2
+_PAIRINGS = ("cross", "same", "combined")
+_DRAW_BLOCK = 4096  # candidate pairs drawn per call; fixed, so a shorter run's pairs are a prefix of a longer one's
 
 
 class LeakageError(ValueError):
@@ -35,17 +52,41 @@ def _check_no_leak(episodes: EpisodeSet, held_out: str) -> None:
         raise ValueError("need at least 2 episodes to label")
 
 
+_Identity = tuple[str, str, str, int]
+
+
+def _identities(episodes: EpisodeSet) -> list[_Identity]:
+    """Each episode's ``(dataset_id, embodiment, split, episode_id)``; ``ValueError`` if one repeats."""
+    ids = [(e.dataset_id, *e.key) for e in episodes]
+    if len(set(ids)) != len(ids):
+        dup = next(i for i, c in Counter(ids).items() if c > 1)
+        raise ValueError(f"episode {dup} appears more than once; label distinct episodes")
+    return ids
+
+
+def _canonical_order(ids: list[_Identity]) -> NDArray[np.int64]:
+    """``(N,)`` input indices of the episodes sorted by identity."""
+    return np.array(sorted(range(len(ids)), key=ids.__getitem__), np.int64)
+
+
+def _tie_keys(ids: list[_Identity], seed: int) -> NDArray[np.uint64]:
+    """``(N,)`` a uniform random uint64 per episode, from the sha256 of ``(seed, identity)``."""
+    digests = (hashlib.sha256(repr((int(seed), i)).encode()).digest()[:8] for i in ids)
+    return np.array([int.from_bytes(d, "big") for d in digests], np.uint64)
+
+
 @dataclass(frozen=True)
 class Teacher:
     """A synthetic teacher (B-Pref's knobs). The default is the rational oracle.
 
     Attributes:
         beta: Boltzmann rationality; ``inf`` always prefers the higher score, finite values prefer
-            it with probability ``sigmoid(beta * (q_first - q_second))``.
-        mistake_rate: probability of flipping a label after it is drawn.
+            it with probability ``sigmoid(beta * (q_first - q_second))``. Equal scores are a fair coin.
+        mistake_rate: probability of flipping a (non-tie) label after it is drawn.
         gamma: myopia; step t of a T-step episode weighs ``gamma ** (T - 1 - t)`` in the score
             (1.0 = the plain mean).
-        tie_margin: scores closer than this are a tie, labelled 0.5 (a soft target).
+        tie_margin: with ``tie_margin > 0``, scores at most this far apart are a tie, labelled 0.5
+            (a soft target); with 0 there are no ties.
     """
 
     beta: float = math.inf
@@ -68,6 +109,24 @@ class Teacher:
         return math.isinf(self.beta) and self.mistake_rate == 0 and self.gamma == 1.0 and self.tie_margin == 0
 
 
+def _teacher_labels(teacher: Teacher, diff: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(P,)`` labels ``p_first`` for ``(P,)`` score differences ``q_first - q_second``.
+
+    ``u`` is ``(P, 2)`` uniforms in [0, 1): ``u[:, 0]`` draws the choice (a fair coin where the
+    scores are equal), ``u[:, 1]`` the mistake. Labels are 1.0 (first preferred), 0.0 (second) or
+    0.5 (a tie within ``tie_margin``, only if ``tie_margin > 0``; ties are never flipped).
+    """
+    if math.isinf(teacher.beta):
+        p = (np.sign(diff) + 1.0) / 2.0
+    else:
+        p = 0.5 * (1.0 + np.tanh(0.5 * teacher.beta * diff))  # sigmoid(beta * diff), without overflow
+    label = (u[:, 0] < p).astype(np.float64)
+    label = np.where(u[:, 1] < teacher.mistake_rate, 1.0 - label, label)
+    if teacher.tie_margin > 0:
+        label = np.where(np.abs(diff) <= teacher.tie_margin, 0.5, label)
+    return label
+
+
 def quality_scores(episodes: EpisodeSet, gamma: float = 1.0) -> NDArray[np.float64]:
     """``(N,)`` quality of each episode: its (``gamma``-weighted) mean ground-truth reward per step."""
     out = np.empty(len(episodes))
@@ -79,11 +138,12 @@ def quality_scores(episodes: EpisodeSet, gamma: float = 1.0) -> NDArray[np.float
 
 @dataclass(frozen=True)
 class PreferenceLabels:
-    """Pairs of episodes and who is preferred.
+    """``P`` pairs of episodes and who is preferred.
 
-    ``first[i]``, ``second[i]`` index the labelled ``EpisodeSet``; ``p_first[i]`` is the label:
-    1.0 = the first is preferred, 0.0 = the second, 0.5 = a tie. Pairs are in random order
-    (the preferred episode is first about half the time). ``params`` records the labeler.
+    ``first[i]``, ``second[i]`` (``(P,)`` int64) index the labelled ``EpisodeSet``; ``p_first[i]``
+    (``(P,)`` float64) is the label: 1.0 = the first is preferred, 0.0 = the second, 0.5 = a tie.
+    Pairs are in random order (the preferred episode is first about half the time). ``params``
+    records the labeler.
     """
 
     first: NDArray[np.int64]
@@ -95,67 +155,90 @@ class PreferenceLabels:
         return len(self.first)
 
 
+def _eligible_pairs(emb: NDArray[np.str_], q: NDArray[np.float64], pairing: str) -> int:
+    """How many unordered pairs match ``pairing`` and differ in ``q``."""
+
+    def pairs(groups: Counter) -> int:
+        return sum(c * (c - 1) // 2 for c in groups.values())
+
+    every, same = len(q) * (len(q) - 1) // 2, pairs(Counter(emb.tolist()))
+    tied, tied_same = pairs(Counter(q.tolist())), pairs(Counter(zip(emb.tolist(), q.tolist(), strict=True)))
+    if pairing == "same":
+        return same - tied_same
+    if pairing == "cross":
+        return (every - same) - (tied - tied_same)
+    return every - tied
+
+
 def preference_pairs(
     episodes: EpisodeSet,
     *,
     held_out: str,
     n_pairs: int = 5000,
     seed: int = 0,
-    cross_embodiment: bool = True,
+    pairing: Literal["cross", "same", "combined"] = "cross",
     teacher: Teacher = Teacher(),
 ) -> PreferenceLabels:
     """The paper's pairwise preferences: ``n_pairs`` pairs, preferred = higher mean reward per step.
 
-    Pairs are drawn uniformly (with ``cross_embodiment``, from two different embodiments, as the
-    paper's cross-embodiment preferences), without repeating a pair. A rational oracle skips
-    exact ties, so its labels are all 0 or 1; noisy teachers may give any label.
+    Args:
+        pairing: ``"cross"`` (default): the two episodes are of different embodiments (the paper's
+            cross-embodiment preferences); ``"same"``: of the same embodiment (the original code's
+            same-embedding preferences); ``"combined"``: any two episodes.
+        teacher: who labels the pairs; the pairs themselves do not depend on it.
+
+    Pairs are drawn uniformly over the episodes in identity order (stream ``[seed, 0]``), without
+    repeating a pair and skipping pairs whose true quality (``gamma = 1``) is exactly tied, so
+    every teacher with the same seed labels the same pairs. Labels are then drawn from a separate
+    stream (``[seed, 1]``): the rational oracle's are all 0 or 1; a noisy teacher gives 0.5 only
+    with ``tie_margin > 0``.
     """
     _check_no_leak(episodes, held_out)
-    rng = np.random.default_rng(seed)
+    if pairing not in _PAIRINGS:
+        raise ValueError(f"unknown pairing {pairing!r}; choose one of {list(_PAIRINGS)}")
+    canon = _canonical_order(_identities(episodes))
     true_q = quality_scores(episodes)
-    q = quality_scores(episodes, teacher.gamma)
     emb = np.array([e.embodiment for e in episodes])
     n = len(episodes)
-    first, second, labels, seen = [], [], [], set()
-    attempts = 0
-    while len(first) < n_pairs:
-        attempts += 1
-        if attempts > 100 * n_pairs:
-            raise ValueError(f"cannot draw {n_pairs} distinct labelled pairs from {n} episodes")
-        i, j = (int(v) for v in rng.integers(n, size=2))
-        if i == j or (cross_embodiment and emb[i] == emb[j]) or (min(i, j), max(i, j)) in seen:
-            continue
-        if teacher.is_oracle and true_q[i] == true_q[j]:
-            continue
-        seen.add((min(i, j), max(i, j)))
-        diff = q[i] - q[j]
-        if abs(diff) <= teacher.tie_margin and (teacher.tie_margin > 0 or diff == 0):
-            label = 0.5
-        elif math.isinf(teacher.beta):
-            label = 1.0 if diff > 0 else 0.0
-        else:
-            label = float(rng.random() < 1.0 / (1.0 + math.exp(-teacher.beta * diff)))
-        if label != 0.5 and rng.random() < teacher.mistake_rate:
-            label = 1.0 - label
-        first.append(i)
-        second.append(j)
-        labels.append(label)
+    available = _eligible_pairs(emb, true_q, pairing)
+    if available < n_pairs:
+        raise ValueError(
+            f"cannot draw {n_pairs} distinct {pairing} pairs of unequal q from {n} episodes: there are {available}"
+        )
+    pair_rng = np.random.default_rng([seed, 0])
+    pairs: list[tuple[int, int]] = []
+    seen: set[tuple[int, int]] = set()
+    while len(pairs) < n_pairs:
+        for i, j in canon[pair_rng.integers(n, size=(_DRAW_BLOCK, 2))].tolist():
+            if i == j or true_q[i] == true_q[j] or (min(i, j), max(i, j)) in seen:
+                continue
+            if (pairing == "cross" and emb[i] == emb[j]) or (pairing == "same" and emb[i] != emb[j]):
+                continue
+            seen.add((min(i, j), max(i, j)))
+            pairs.append((i, j))
+            if len(pairs) == n_pairs:
+                break
+    drawn = np.array(pairs, np.int64).reshape(n_pairs, 2)
+    first, second = drawn[:, 0].copy(), drawn[:, 1].copy()
+    q = true_q if teacher.gamma == 1.0 else quality_scores(episodes, teacher.gamma)
+    labels = _teacher_labels(teacher, q[first] - q[second], np.random.default_rng([seed, 1]).random((n_pairs, 2)))
     params = {
         "labeler": "preference_pairs",
+        "labeler_version": LABELER_VERSION,
         "n_pairs": n_pairs,
         "seed": seed,
-        "cross_embodiment": cross_embodiment,
+        "pairing": pairing,
         "teacher": asdict(teacher),
         "held_out": held_out,
         "embodiments": list(episodes.embodiments),
         "score": "mean ground-truth reward per step",
     }
-    return PreferenceLabels(np.array(first), np.array(second), np.array(labels), params)
+    return PreferenceLabels(first, second, labels, params)
 
 
 @dataclass(frozen=True)
 class TripletLabels:
-    """Ranked triplets ``best > middle > worst`` by quality (indices into the labelled set)."""
+    """``T`` ranked triplets ``best >= middle >= worst`` by quality: ``(T,)`` int64 indices into the labelled set."""
 
     best: NDArray[np.int64]
     middle: NDArray[np.int64]
@@ -169,18 +252,23 @@ class TripletLabels:
 def ranked_triplets(episodes: EpisodeSet, *, held_out: str, n_triplets: int, seed: int = 0) -> TripletLabels:
     """``n_triplets`` triplets of three distinct episodes, each sorted by quality, highest first.
 
-    As in XTriplets, members are drawn uniformly with replacement across triplets; equal scores
-    keep the lower index first, so a triplet may contain ties.
+    As in XTriplets, members are drawn uniformly (over the episodes in identity order) with
+    replacement across triplets, so a triplet may contain ties; tied members are ordered by their
+    seeded random tie keys (the same keys as ``quality_buckets`` with this seed), not by position.
     """
     _check_no_leak(episodes, held_out)
+    ids = _identities(episodes)
+    canon = _canonical_order(ids)
     rng = np.random.default_rng(seed)
     q = quality_scores(episodes)
+    tie = _tie_keys(ids, seed)
     rows = np.empty((n_triplets, 3), np.int64)
     for t in range(n_triplets):
-        idx = rng.choice(len(episodes), size=3, replace=False)
-        rows[t] = sorted(idx.tolist(), key=lambda i: (-q[i], i))
+        idx = canon[rng.choice(len(episodes), size=3, replace=False)]
+        rows[t] = sorted(idx.tolist(), key=lambda i: (-q[i], tie[i]))
     params = {
         "labeler": "ranked_triplets",
+        "labeler_version": LABELER_VERSION,
         "n_triplets": n_triplets,
         "seed": seed,
         "held_out": held_out,
@@ -190,24 +278,70 @@ def ranked_triplets(episodes: EpisodeSet, *, held_out: str, n_triplets: int, see
     return TripletLabels(rows[:, 0], rows[:, 1], rows[:, 2], params)
 
 
+@dataclass(frozen=True)
+class BucketLabels(Sequence):
+    """Ordinal quality buckets: ``buckets[b]`` indexes the labelled ``EpisodeSet``, bucket 0 the lowest quality.
+
+    A sequence of its buckets (``labels[b]``, ``len(labels)`` buckets); ``n_labelled`` episodes
+    were given a bucket (the human-effort count: one ordinal rating each).
+    """
+
+    buckets: tuple[NDArray[np.int64], ...]
+    params: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.buckets)
+
+    def __getitem__(self, b):  # type: ignore[override]
+        return self.buckets[b]
+
+    @property
+    def n_labelled(self) -> int:
+        return sum(len(b) for b in self.buckets)
+
+
 def quality_buckets(
-    episodes: EpisodeSet, *, held_out: str, n_buckets: int | None = None, bucket_size: int | None = None
-) -> list[NDArray[np.int64]]:
+    episodes: EpisodeSet,
+    *,
+    held_out: str,
+    n_buckets: int | None = None,
+    bucket_size: int | None = None,
+    seed: int = 0,
+) -> BucketLabels:
     """Episodes sorted by quality (ascending, embodiments pooled) cut into contiguous buckets.
 
     Give exactly one of ``n_buckets`` (the original code's quantile buckets: ``N // n_buckets``
     episodes each) or ``bucket_size`` (the paper's buckets: 600 training episodes with size 32
-    give 18 buckets). Episodes left over at the top are dropped. Ties sort by position.
+    give 18 buckets). Equal qualities are ordered by seeded random tie keys (the same keys as
+    ``ranked_triplets`` with this seed), so tied episodes of different embodiments mix at random.
+    The ``N mod size`` episodes left over are dropped from the bottom, the lowest-quality end
+    (at random among its ties): the best demos are always kept.
+
+    Returns:
+        ``BucketLabels``: one ``(size,)`` int64 array of indices into ``episodes`` per bucket,
+        lowest quality first, and the labeler's ``params``.
     """
     _check_no_leak(episodes, held_out)
     if (n_buckets is None) == (bucket_size is None):
         raise ValueError("give exactly one of n_buckets or bucket_size")
-    order = np.argsort(quality_scores(episodes), kind="stable")
-    size = len(order) // n_buckets if n_buckets else int(bucket_size)  # type: ignore[arg-type]
-    count = n_buckets if n_buckets else len(order) // size
+    n = len(episodes)
+    size = n // n_buckets if n_buckets else int(bucket_size)  # type: ignore[arg-type]
+    count = n_buckets if n_buckets else n // size
     if size < 1 or count < 1:
-        raise ValueError(f"cannot make buckets of {size} from {len(order)} episodes")
-    return [order[b * size : (b + 1) * size] for b in range(count)]
+        raise ValueError(f"cannot make buckets of {size} from {n} episodes")
+    order = np.lexsort((_tie_keys(_identities(episodes), seed), quality_scores(episodes))).astype(np.int64)
+    kept = order[n - count * size :]
+    params = {
+        "labeler": "quality_buckets",
+        "labeler_version": LABELER_VERSION,
+        "n_buckets": count,
+        "bucket_size": size,
+        "seed": seed,
+        "held_out": held_out,
+        "embodiments": list(episodes.embodiments),
+        "score": "mean ground-truth reward per step",
+    }
+    return BucketLabels(tuple(kept[b * size : (b + 1) * size] for b in range(count)), params)
 
 
 @dataclass(frozen=True)
@@ -238,15 +372,22 @@ class GoalSet:
 
 
 def goal_set(expert_episodes: EpisodeSet, *, held_out: str, per_embodiment: int = 800) -> GoalSet:
-    """The final states of successful expert demos, at most ``per_embodiment`` per embodiment, in order."""
+    """The final states of successful expert demos, at most ``per_embodiment`` per embodiment.
+
+    Demos are taken in identity order (dataset, embodiment, split, episode id), so the set and
+    its row order do not depend on the input order.
+    """
     _check_no_leak(expert_episodes, held_out)
-    states, names = [], []
-    for emb in expert_episodes.embodiments:
-        chosen = [e for e in expert_episodes.where([emb]) if e.final_blocks == 3][:per_embodiment]
-        states += [e.states[-1] for e in chosen]
-        names += [emb] * len(chosen)
+    states, names, taken = [], [], Counter()
+    for i in _canonical_order(_identities(expert_episodes)).tolist():
+        e = expert_episodes[i]
+        if e.final_blocks == 3 and taken[e.embodiment] < per_embodiment:
+            taken[e.embodiment] += 1
+            states.append(e.states[-1])
+            names.append(e.embodiment)
     params = {
         "labeler": "goal_set",
+        "labeler_version": LABELER_VERSION,
         "per_embodiment": per_embodiment,
         "held_out": held_out,
         "embodiments": list(expert_episodes.embodiments),

@@ -1,0 +1,370 @@
+"""What every method file shares: run arguments, presets on the command line, and the reward and RL stages.
+
+A method file (``algorithms/<method>.py``) holds only what is its own: an ``Args`` dataclass
+with its hyperparameters, its model, its loss and a ``learn_reward(args) -> LearnedReward``.
+Everything else comes from here::
+
+    @dataclass
+    class Args:
+        run: method.Run = field(default_factory=method.RunArgs)   # --seed, --embodiment, --config, ...
+        protocol: ProtocolConfig = protocol.QUICK                  # --protocol.total-steps, ... every SAC field
+        stage: method.Stage = "all"                                # reward, rl or all
+        lr: float = 1e-3
+        \"\"\"Adam learning rate of the reward model\"\"\"
+
+    if __name__ == "__main__":
+        method.main(Args, learn_reward, paper={"lr": 1e-5}, file=__file__)
+
+``parse_args`` reads ``--config`` and ``--embodiment`` first, then lets tyro parse everything
+with that preset as the defaults (``--help`` shows them): ``--config paper`` selects the
+protocol config of the same name and the method's ``paper`` overrides. A protocol config that
+differs from its preset in any field is recorded as ``<name>-custom``.
+
+Stages share one reward per seed, in one run folder (``runs/<method>__<embodiment>__<config>__seed<k>``
+by default):
+
+* ``reward``: seed, ``learn_reward``, save the reward artefact (``reward.onnx``), score the
+  *saved* artefact on the held-out test demos, write the reward-only result ``reward.json``;
+* ``rl``: SAC on the held-out embodiment with that artefact (``protocol.run``, ``result.json``);
+  ``ValueError`` if the folder holds no learned reward;
+* ``all`` (default): ``reward`` unless the folder already holds a finished one, then ``rl``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import random
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any, Final, Literal, TypeVar
+
+import numpy as np
+import torch
+import tyro
+
+from mqme_bench import protocol, results
+from mqme_bench.data.dataset import DatasetError
+from mqme_bench.data.labels import LeakageError
+from mqme_bench.data.splits import test_demos
+from mqme_bench.envs.embodiments import EMBODIMENTS, get_embodiment
+from mqme_bench.metrics import reward_metrics
+from mqme_bench.results import DatasetUsed, LabelsUsed, Result, RewardInfo
+from mqme_bench.rewards import ArtefactError, load_reward, save_reward
+
+__all__ = [
+    "ARTEFACT_FILE",
+    "REWARD_RESULT_FILE",
+    "LearnedReward",
+    "Run",
+    "RunArgs",
+    "Stage",
+    "main",
+    "parse_args",
+    "run_dir",
+    "run_method",
+]
+
+ARTEFACT_FILE: Final = "reward.onnx"
+REWARD_RESULT_FILE: Final = "reward.json"
+Stage = Literal["all", "reward", "rl"]
+EmbodimentName = Literal["gripper", "shortstick", "mediumstick", "longstick"]
+A = TypeVar("A")
+
+
+@dataclass
+class RunArgs:
+    """The arguments every method shares (their flags have no prefix: ``--seed``, ``--embodiment``)."""
+
+    exp_name: str | None = None
+    """the method's name in results and run folders (default: the method file's name)"""
+    seed: int = 0
+    """run seed in [0, 1000): reward learning, network init, exploration, replay sampling, training layouts"""
+    config: Literal["quick", "paper"] = "quick"
+    """preset: `quick` (CPU-sized reward learning and SAC) or `paper` (the paper's settings, a GPU job)"""
+    embodiment: EmbodimentName = "mediumstick"
+    """the held-out embodiment: rewards learn from the other three, the policy trains on this one"""
+    device: str = "auto"
+    """torch device: auto (CUDA when available), cpu, cuda, cuda:1, ..."""
+    torch_threads: int = 1
+    """CPU threads for torch and the renderer: 1 ran fastest with one run per core on a 2-core CPU"""
+    out_dir: Path | None = None
+    """run folder (default `runs/<exp_name>__<embodiment>__<config>__seed<seed>`): no timestamp, so a rerun resumes"""
+    overwrite: bool = False
+    """relearn the reward and replace finished results in `out_dir` (and discard its checkpoints)"""
+    progress: bool = True
+    """show progress bars"""
+    capture_video: bool = False
+    """write the first evaluation episode of every evaluation to `<out_dir>/videos/*.mp4`"""
+
+
+Run = Annotated[RunArgs, tyro.conf.OmitArgPrefixes]
+"""``RunArgs`` as a field of a method's ``Args``, its flags unprefixed."""
+
+
+@dataclass(frozen=True)
+class LearnedReward:
+    """What a method's ``learn_reward`` hands back: the reward and what it cost.
+
+    Attributes:
+        module: a ``torch.nn.Module`` whose ``forward(frames)`` maps uint8 frames ``(N, S, S, 3)``
+            to rewards ``(N,)``: preprocessing, network, goal and scale included.
+        frame_size: ``S`` in pixels.
+        kind: ``"distance_to_goal"``, ``"scalar"``, ``"probability"`` or ``"reference"``.
+        datasets: what it learned from (role ``"train"``) and its goal set (``"goal_set"``).
+        labels: every kind of label consumed.
+        images: images that went through the model while learning (the compute axis).
+        params: constants worth recording with the artefact (``kappa``, ...), JSON data.
+    """
+
+    module: torch.nn.Module
+    frame_size: int
+    kind: str
+    datasets: Sequence[DatasetUsed]
+    labels: Sequence[LabelsUsed]
+    images: int
+    params: Mapping[str, Any] = field(default_factory=dict)
+
+
+def _preset_flags(argv: Sequence[str]) -> tuple[str, str]:
+    """The ``--config`` and ``--embodiment`` values in ``argv`` (tyro's defaults when absent)."""
+    values = {"--config": "quick", "--embodiment": "mediumstick"}
+    for i, token in enumerate(argv):
+        name, eq, value = token.partition("=")
+        if name in values:
+            if eq:
+                values[name] = value
+            elif i + 1 < len(argv):
+                values[name] = argv[i + 1]
+    return values["--config"], values["--embodiment"]
+
+
+def parse_args(args_type: type[A], *, paper: Mapping[str, Any] | None = None, argv: Sequence[str] | None = None) -> A:
+    """Parse a method's ``Args`` from the command line, defaults taken from the ``--config`` preset.
+
+    ``args_type`` has fields ``run: Run`` and ``protocol: ProtocolConfig`` plus the method's own;
+    ``paper`` overrides the method's own defaults under ``--config paper``. The protocol config
+    comes out named as ``protocol.named_config`` says. A value the config refuses
+    (``--protocol.eval-every 300``) exits with tyro's "Error parsing protocol: <reason>", not a traceback.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    config, embodiment = _preset_flags(argv)
+    if config not in protocol.CONFIGS or embodiment not in EMBODIMENTS:
+        config, embodiment = "quick", "mediumstick"  # tyro reports the bad choice itself
+    own = dict(paper or {}) if config == "paper" else {}
+    unknown = sorted(set(own) - {f.name for f in dataclasses.fields(args_type)})  # type: ignore[arg-type]
+    if unknown:
+        raise TypeError(f"paper overrides name no field of {args_type.__name__}: {unknown}")
+    default = args_type(  # type: ignore[call-arg]
+        run=RunArgs(config=config, embodiment=embodiment),  # type: ignore[arg-type]
+        protocol=protocol.config_for(config, embodiment),
+        **own,
+    )
+    args = tyro.cli(args_type, default=default, args=argv)  # tyro reports a config's ValueError itself
+    args.protocol = protocol.named_config(args.protocol, args.run.config, args.run.embodiment)  # type: ignore[attr-defined]
+    return args
+
+
+def method_args(args: Any) -> dict[str, Any]:
+    """A method's own arguments: its ``Args`` without ``run``, ``protocol`` and ``stage``, as JSON data."""
+    skip = {"run", "protocol", "stage"}
+    return {f.name: getattr(args, f.name) for f in dataclasses.fields(args) if f.name not in skip}
+
+
+def run_dir(run: RunArgs, method: str, config: protocol.ProtocolConfig) -> Path:
+    """The run folder: ``run.out_dir`` or ``runs/<method>__<embodiment>__<config name>__seed<seed>``."""
+    name = f"{method}__{get_embodiment(run.embodiment).name}__{config.name}__seed{run.seed}"
+    return run.out_dir if run.out_dir is not None else Path("runs") / name
+
+
+def _seed_everything(run: RunArgs) -> str:
+    """Seed the generators SB3 and torch module init draw from; set thread counts; return the device."""
+    if run.torch_threads < 1:
+        raise ValueError(f"torch_threads must be >= 1, got {run.torch_threads} (--torch-threads)")
+    random.seed(run.seed)
+    np.random.seed(run.seed)  # noqa: NPY002 - SB3 samples replay minibatches from NumPy's global generator
+    torch.manual_seed(run.seed)
+    torch.set_num_threads(run.torch_threads)
+    try:
+        import numba
+
+        numba.set_num_threads(min(run.torch_threads, numba.config.NUMBA_NUM_THREADS))
+    except (ImportError, ValueError):
+        pass
+    if run.device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return run.device
+
+
+def _check_run_args(run: RunArgs, method: str) -> None:
+    if not results.NAME_PATTERN.match(method):
+        raise ValueError(f"--exp-name {method!r} must be letters, digits and _ . + - (it names files)")
+    if not 0 <= run.seed < protocol.MAX_SEED:
+        raise ValueError(f"--seed must lie in [0, {protocol.MAX_SEED}), got {run.seed}")
+
+
+def run_method(
+    args: Any,
+    learn_reward: Callable[[Any, str], LearnedReward] | None,
+    *,
+    file: str | os.PathLike,
+    name: str | None = None,
+) -> Result:
+    """Run a method's stages (``args.stage``, ``"rl"`` when the method has no reward to learn); the last result.
+
+    ``learn_reward(args, device)`` learns the reward; ``None`` is the ground truth (``gt_sac``).
+    ``file`` is the method file, hashed into every result; the method's name is
+    ``args.run.exp_name``, else ``name``, else the file's name.
+    """
+    run: RunArgs = args.run
+    config: protocol.ProtocolConfig = args.protocol
+    name = run.exp_name or name or Path(file).stem
+    _check_run_args(run, name)
+    stage = getattr(args, "stage", "rl")
+    out = run_dir(run, name, config)
+    device = _seed_everything(run)
+    provenance = {"method_file": results.method_file_info(file), "method_args": method_args(args)}
+    if learn_reward is None:
+        return protocol.run(
+            name,
+            None,
+            config=config,
+            out_dir=out,
+            embodiment=run.embodiment,
+            seed=run.seed,
+            device=device,
+            overwrite=run.overwrite,
+            progress=run.progress,
+            capture_video=run.capture_video,
+            **provenance,
+        )
+    record_path = out / REWARD_RESULT_FILE
+    learned_before = _finished(record_path) and (out / ARTEFACT_FILE).is_file()
+    if stage == "reward" or (stage == "all" and (run.overwrite or not learned_before)):
+        record = _reward_stage(args, name, learn_reward, out, device, provenance)
+        if stage == "reward":
+            return record
+    if not (out / ARTEFACT_FILE).is_file() or not record_path.is_file():
+        raise ValueError(f"{out} holds no learned reward ({ARTEFACT_FILE}, {REWARD_RESULT_FILE}): run --stage reward")
+    record = results.read_result(record_path)
+    reward = load_reward(out / ARTEFACT_FILE, threads=run.torch_threads)
+    if reward.sha256 != record.reward.artefact_sha256:
+        raise ArtefactError(f"{out / ARTEFACT_FILE} is not the artefact {REWARD_RESULT_FILE} describes (sha256)")
+    return protocol.run(
+        name,
+        reward,
+        config=config,
+        out_dir=out,
+        embodiment=run.embodiment,
+        seed=run.seed,
+        reward_info=record.reward,
+        datasets=[d for d in record.datasets if d.role != "test_demos"],
+        labels=record.labels,
+        device=device,
+        overwrite=run.overwrite,
+        progress=run.progress,
+        capture_video=run.capture_video,
+        **provenance,
+    )
+
+
+def _finished(path: Path) -> bool:
+    try:
+        return results.read_result(path).status == "finished"
+    except (OSError, results.ResultsError):
+        return False
+
+
+def _reward_stage(
+    args: Any,
+    name: str,
+    learn_reward: Callable[[Any, str], LearnedReward],
+    out: Path,
+    device: str,
+    provenance: Mapping[str, Any],
+) -> Result:
+    run: RunArgs = args.run
+    record_path = out / REWARD_RESULT_FILE
+    if not run.overwrite:
+        results.check_writable(record_path)
+    held_out = get_embodiment(run.embodiment).name
+    demos = test_demos(held_out, progress=run.progress)  # built (and checked) before any learning
+    started = time.perf_counter()
+    learned = learn_reward(args, device)
+    learning_s = time.perf_counter() - started
+    params = {"method": name, **learned.params}
+    sha = save_reward(
+        learned.module.cpu(), out / ARTEFACT_FILE, frame_size=learned.frame_size, method=name, kind=learned.kind,
+        params=params,
+    )  # fmt: skip
+    reward = load_reward(out / ARTEFACT_FILE, threads=run.torch_threads)
+    metrics = reward_metrics(reward, demos)
+    git_commit, git_dirty = results.git_state()
+    record = Result(
+        method=name,
+        stage="reward",
+        config=args.protocol.to_dict(),
+        embodiment=held_out,
+        seed=run.seed,
+        reward=RewardInfo("learned", learned.frame_size, sha, learning_s, int(learned.images)),
+        curve=(),
+        wall_time_s=time.perf_counter() - started,
+        hardware=results.hardware_info(device),
+        datasets=(*learned.datasets, DatasetUsed(demos[0].dataset_id, "test_demos")),
+        labels=tuple(learned.labels),
+        reward_metrics=metrics,
+        git_commit=git_commit,
+        git_dirty=git_dirty,
+        **provenance,
+    )
+    results.write_result(record, record_path, overwrite=True)
+    return record
+
+
+def _summary(result: Result) -> str:
+    head = f"{result.method} on held-out {result.embodiment} ({result.config['name']}, seed {result.seed})"
+    parts = []
+    m = result.reward_metrics
+    if m is not None:
+        tau = "n/a" if m.kendall_tau is None else f"{m.kendall_tau:.3f}"
+        acc = "n/a" if m.pairwise_accuracy is None else f"{m.pairwise_accuracy:.3f}"
+        parts.append(f"Kendall's tau {tau}, pairwise accuracy {acc} on {m.n_episodes} held-out test demos")
+    if result.reward.learning_wall_time_s is not None:
+        parts.append(
+            f"reward learned in {result.reward.learning_wall_time_s / 60:.1f} min "
+            f"({result.reward.learning_images:,} images)"
+        )
+    if result.final is not None:
+        f = result.final
+        parts.append(f"eval_score {f.eval_score:.3f}, eval_return {f.eval_return:.1f} after {f.step} steps")
+    return head + ": " + "; ".join(parts)
+
+
+def main(
+    args_type: type[A],
+    learn_reward: Callable[[A, str], LearnedReward] | None,
+    *,
+    file: str | os.PathLike,
+    paper: Mapping[str, Any] | None = None,
+    name: Callable[[A], str] | None = None,
+    argv: Sequence[str] | None = None,
+) -> Result:
+    """A method file's ``__main__``: parse, run the stages, print a one-line summary.
+
+    ``name(args)`` names the method when one file runs several (``xirl`` / ``xirl_mixed``).
+    Bad input (arguments, datasets, artefacts, labels that would leak the held-out embodiment,
+    a folder holding another run) exits with a one-line error instead of a traceback.
+    """
+    args = parse_args(args_type, paper=paper, argv=argv)
+    default_name = name(args) if name is not None else None
+    try:
+        result = run_method(args, learn_reward, file=file, name=default_name)  # type: ignore[arg-type]
+    except (ValueError, FileExistsError, DatasetError, LeakageError) as err:
+        sys.exit(f"error: {err}")
+    print(_summary(result))
+    out = run_dir(args.run, result.method, args.protocol)  # type: ignore[attr-defined]
+    print(f"results in {out}")
+    return result
