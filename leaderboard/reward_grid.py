@@ -1,0 +1,114 @@
+"""Run the reward stage of methods over seeds (the reward-quality table), resuming from what is on disk.
+
+Each (method, seed) writes ``<root>/<method>/<embodiment>/<config>/seed<k>/{reward.json,reward.onnx}``;
+a cell whose ``reward.json`` is finished is skipped, so a rerun continues the grid. ``--jobs``
+runs go at once, each with one thread. With ``--commit`` every finished cell is committed on its
+own (``git commit --only`` its two files), so an interrupted grid loses at most the running cells.
+
+    python leaderboard/reward_grid.py --seeds 0-4 --jobs 2 --commit
+    python leaderboard/reward_grid.py --methods xrlhf,xirl_buckets --seeds 0
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from mqme_bench.results import ResultsError, read_result
+
+ROOT = Path(__file__).resolve().parent.parent
+METHODS = {
+    "xirl": ("xirl.py", ["--data", "expert"]),
+    "xirl_mixed": ("xirl.py", ["--data", "mqme"]),
+    "goal_classifier": ("goal_classifier.py", []),
+    "xrlhf": ("xrlhf.py", []),
+    "xprefs": ("xprefs.py", []),
+    "xtriplets": ("xtriplets.py", []),
+    "xirl_buckets": ("xirl_buckets.py", []),
+}
+
+
+def seeds(text: str) -> list[int]:
+    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,3"`` -> [0, 3]."""
+    out: list[int] = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        out += list(range(int(lo), int(hi or lo) + 1))
+    return out
+
+
+def command(method: str, seed: int, embodiment: str, config: str, out: Path) -> list[str]:
+    """The command line that produces one cell (what the README's table shows)."""
+    script, extra = METHODS[method]
+    return [
+        "python", f"algorithms/{script}", *extra, "--stage", "reward", "--config", config,
+        "--embodiment", embodiment, "--seed", str(seed), "--out-dir", str(out), "--no-progress",
+    ]  # fmt: skip
+
+
+def finished(out: Path) -> bool:
+    try:
+        return read_result(out / "reward.json").status == "finished" and (out / "reward.onnx").is_file()
+    except (OSError, ResultsError):
+        return False
+
+
+def commit(repo: Path, paths: list[Path], message: str) -> None:
+    """Commit only ``paths`` in ``repo``, retrying while another git process holds the index."""
+    rel = [str(p.resolve().relative_to(repo)) for p in paths]
+    for _ in range(60):
+        if subprocess.run(["git", "-C", str(repo), "add", "--", *rel], capture_output=True).returncode == 0:
+            done = subprocess.run(["git", "-C", str(repo), "commit", "-q", "-m", message, "--only", "--", *rel],
+                                  capture_output=True, text=True)  # fmt: skip
+            if done.returncode == 0:
+                return
+        time.sleep(5)
+    print(f"could not commit {rel}", file=sys.stderr)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated method names")
+    parser.add_argument("--seeds", default="0-4", help="e.g. 0-4 or 0,2")
+    parser.add_argument("--embodiment", default="mediumstick")
+    parser.add_argument("--config", default="quick")
+    parser.add_argument("--root", type=Path, default=ROOT / "leaderboard" / "results")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--commit", action="store_true", help="commit each finished cell in the root's repository")
+    args = parser.parse_args()
+    cells = [(m, s) for s in seeds(args.seeds) for m in args.methods.split(",")]
+    unknown = sorted({m for m, _ in cells} - set(METHODS))
+    if unknown:
+        parser.error(f"unknown methods {unknown}; choose from {sorted(METHODS)}")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
+    repo = Path(subprocess.run(["git", "-C", str(args.root.parent), "rev-parse", "--show-toplevel"],
+                               capture_output=True, text=True, check=True).stdout.strip())  # fmt: skip
+
+    def one(cell: tuple[str, int]) -> str:
+        method, seed = cell
+        out = args.root / method / args.embodiment / args.config / f"seed{seed}"
+        if finished(out):
+            return f"{method} seed {seed}: already done"
+        started = time.perf_counter()
+        done = subprocess.run(command(method, seed, args.embodiment, args.config, out), cwd=ROOT, env=env,
+                              capture_output=True, text=True)  # fmt: skip
+        if done.returncode != 0:
+            return f"{method} seed {seed}: FAILED\n{done.stderr[-2000:]}"
+        if args.commit:
+            commit(repo, [out / "reward.json", out / "reward.onnx"],
+                   f"Reward-quality grid: {method} seed {seed} ({args.config}, held-out {args.embodiment})")  # fmt: skip
+        return f"{method} seed {seed}: {time.perf_counter() - started:.0f} s: {done.stdout.strip().splitlines()[0]}"
+
+    with ThreadPoolExecutor(args.jobs) as pool:
+        for line in pool.map(one, cells):
+            print(line, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
