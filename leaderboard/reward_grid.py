@@ -100,8 +100,8 @@ def main() -> int:
         if done.returncode != 0:
             return f"{method} seed {seed}: FAILED\n{done.stderr[-2000:]}"
         if args.commit:
-            commit(repo, [out / "reward.json", out / "reward.onnx"],
-                   f"Reward-quality grid: {method} seed {seed} ({args.config}, held-out {args.embodiment})")  # fmt: skip
+            message = f"Reward-quality grid: {method} seed {seed} ({args.config}, held-out {args.embodiment})"
+            commit(repo, [out / "reward.json", out / "reward.onnx"], message)
         return f"{method} seed {seed}: {time.perf_counter() - started:.0f} s: {done.stdout.strip().splitlines()[0]}"
 
     with ThreadPoolExecutor(args.jobs) as pool:
