@@ -30,7 +30,13 @@ METHODS = {
     "xprefs": ("xprefs.py", []),
     "xtriplets": ("xtriplets.py", []),
     "xirl_buckets": ("xirl_buckets.py", []),
+    # Null rows: no learning (algorithms/null_rewards.py)
+    "pixel_distance": ("pixel_distance.py", []),
+    "nearest_goal": ("null_rewards.py", ["--kind", "nearest_goal"]),
+    "untrained_distance": ("null_rewards.py", ["--kind", "untrained_distance"]),
+    "untrained_scalar": ("null_rewards.py", ["--kind", "untrained_scalar"]),
 }
+LEARNED = ("xirl", "xirl_mixed", "goal_classifier", "xrlhf", "xprefs", "xtriplets", "xirl_buckets")
 
 
 def seeds(text: str) -> list[int]:
@@ -73,7 +79,7 @@ def commit(repo: Path, paths: list[Path], message: str) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated method names")
+    parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated method and null-row names")
     parser.add_argument("--seeds", default="0-4", help="e.g. 0-4 or 0,2")
     parser.add_argument("--embodiment", default="mediumstick")
     parser.add_argument("--config", default="quick")

@@ -1,4 +1,4 @@
-"""The ``mqme-bench`` command line: environments, rollout videos, datasets."""
+"""The ``mqme-bench`` command line: environments, rollout videos, datasets, reward artefacts."""
 
 from __future__ import annotations
 
@@ -152,6 +152,35 @@ def _experts(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reward_metrics(args: argparse.Namespace) -> int:
+    """Score a reward artefact on an embodiment's test demos (no method code needed) and print the metrics."""
+    import json
+    from dataclasses import asdict
+
+    from mqme_bench.data.splits import test_demos
+    from mqme_bench.metrics import ground_truth_metrics, reward_metrics
+    from mqme_bench.rewards import load_reward
+
+    reward = load_reward(args.path)
+    demos = test_demos(args.embodiment, dataset=args.dataset)
+    metrics, truth = reward_metrics(reward, demos), ground_truth_metrics(demos)
+    if args.json:
+        print(json.dumps({"artefact_sha256": reward.sha256, "dataset": args.dataset, **asdict(metrics)}, indent=2))
+        return 0
+
+    def fmt(v: float | None) -> str:
+        return "n/a" if v is None else f"{v:.4f}"
+
+    print(f"{args.path} ({reward.method}, {reward.kind}, {reward.frame_size} px, sha256 {reward.sha256[:12]})")
+    print(f"on {metrics.n_episodes} {args.embodiment} test demos of {args.dataset}:")
+    print(f"                       {'this reward':>11}  {'ground truth':>12}")
+    for label, name in (("Kendall's tau", "kendall_tau"), ("pairwise accuracy", "pairwise_accuracy"),
+                        ("progress correlation", "progress_correlation")):  # fmt: skip
+        print(f"  {label:<20} {fmt(getattr(metrics, name)):>11}  {fmt(getattr(truth, name)):>12}")
+    print(f"  ({metrics.n_pairs} pairs with different returns; progress over {metrics.n_progress_episodes} episodes)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mqme-bench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -200,6 +229,13 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--size", type=int, default=112, help="frame size for --format xirl")
     x.add_argument("--overwrite", action="store_true")
     x.set_defaults(func=_dataset_export)
+
+    rm = sub.add_parser("reward-metrics", help="score a reward artefact (.onnx) on the held-out test demos")
+    rm.add_argument("path", type=Path, help="a reward artefact, e.g. runs/xrlhf__mediumstick__quick__seed0/reward.onnx")
+    rm.add_argument("--embodiment", choices=tuple(mqme_bench.EMBODIMENTS), default="mediumstick")
+    rm.add_argument("--dataset", default="mqme-sweep-v0", help="whose test split to score on")
+    rm.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    rm.set_defaults(func=_reward_metrics)
     return parser
 
 

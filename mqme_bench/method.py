@@ -51,7 +51,7 @@ from mqme_bench.data.dataset import DatasetError
 from mqme_bench.data.labels import LeakageError
 from mqme_bench.data.splits import test_demos
 from mqme_bench.envs.embodiments import EMBODIMENTS, get_embodiment
-from mqme_bench.metrics import reward_metrics
+from mqme_bench.metrics import ground_truth_metrics, reward_metrics
 from mqme_bench.results import DatasetUsed, LabelsUsed, Result, RewardInfo
 from mqme_bench.rewards import ArtefactError, load_reward, save_reward
 
@@ -365,6 +365,12 @@ def main(
     except (ValueError, FileExistsError, DatasetError, LeakageError) as err:
         sys.exit(f"error: {err}")
     print(_summary(result))
+    if result.reward_metrics is not None:
+        truth = ground_truth_metrics(test_demos(result.embodiment, progress=False))
+        print(
+            f"the ground-truth reward on the same demos: Kendall's tau {truth.kendall_tau:.3f}, "
+            f"pairwise accuracy {truth.pairwise_accuracy:.3f}"
+        )
     out = run_dir(args.run, result.method, args.protocol)  # type: ignore[attr-defined]
     print(f"results in {out}")
     return result

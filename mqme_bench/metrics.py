@@ -121,24 +121,51 @@ def spearman(x: ArrayLike, y: ArrayLike) -> float | None:
     return float(np.dot(ra, rb) / math.sqrt(np.dot(ra, ra) * np.dot(rb, rb)))
 
 
+def default_style(episode: Episode) -> SceneStyle:
+    """The scene the datasets are drawn in: the episode's embodiment, the default colours and shapes."""
+    return SceneStyle(embodiment=episode.embodiment)
+
+
+def recoloured_style(seed: int = 0) -> Callable[[Episode], SceneStyle]:
+    """Styles with random debris and goal colours, drawn per episode from ``default_rng([seed, episode_id])``.
+
+    The stress test of a reward: the same world states in another palette (as the env's
+    ``random_colors=True`` draws it), so a reward that reads the task, not the colours, keeps its rank.
+    """
+    from mqme_bench.envs.geometry import COLOR_NAMES, NUM_DEBRIS
+
+    def style(episode: Episode) -> SceneStyle:
+        rng = np.random.default_rng([seed, episode.episode_id])
+        goal = COLOR_NAMES[int(rng.integers(len(COLOR_NAMES)))]
+        debris = tuple(COLOR_NAMES[int(i)] for i in rng.integers(len(COLOR_NAMES), size=NUM_DEBRIS))
+        return SceneStyle(embodiment=episode.embodiment, debris_colors=debris, goal_color=goal)
+
+    return style
+
+
 def predict_rewards(
-    reward_fn: RewardFn, episodes: Sequence[Episode], size: int | None = None, batch: int = 256
+    reward_fn: RewardFn,
+    episodes: Sequence[Episode],
+    size: int | None = None,
+    batch: int = 256,
+    style: Callable[[Episode], SceneStyle] = default_style,
 ) -> list[NDArray[np.float64]]:
     """Per episode, the predicted reward of each step, ``(T,)`` float64: ``reward_fn`` of post-step frames ``1..T``.
 
     Frames are rendered from the world states at the reward's frame size (``reward_frame_size``:
-    its ``frame_size`` attribute, else ``size``) with the environment's renderer and scene, and
-    handed to ``reward_fn`` ``batch`` at a time, across episode boundaries.
+    its ``frame_size`` attribute, else ``size``) with the environment's renderer in each episode's
+    ``style(episode)`` (default: the datasets' scene), and handed to ``reward_fn`` ``batch`` at a
+    time, across episode boundaries.
     """
     size = reward_frame_size(reward_fn, size)
     if batch < 1:
         raise ValueError(f"batch must be >= 1, got {batch}")
     out: list[NDArray[np.float64]] = [np.empty(0)] * len(episodes)
-    by_embodiment: dict[str, list[int]] = {}
+    by_style: dict[SceneStyle, list[int]] = {}
     for k, e in enumerate(episodes):
-        by_embodiment.setdefault(e.embodiment, []).append(k)
-    for embodiment, members in by_embodiment.items():
-        renderer = get_renderer(SceneStyle(embodiment=embodiment), size)
+        by_style.setdefault(style(e), []).append(k)
+    for scene, members in by_style.items():
+        renderer = get_renderer(scene, size)
         states = np.concatenate([episodes[k].states[1:] for k in members])
         rewards = np.empty(len(states))
         for lo in range(0, len(states), batch):
@@ -163,7 +190,7 @@ class RewardMetrics:
             each step and the ground-truth reward (fraction of blocks in the goal) of that step,
             over episodes where both vary; ``None`` if there are none.
         n_progress_episodes: episodes averaged into ``progress_correlation``.
-        frame_size: frame size in pixels the reward was given.
+        frame_size: frame size in pixels the reward was given (0: it read world states, not frames).
     """
 
     n_episodes: int
@@ -176,7 +203,11 @@ class RewardMetrics:
 
 
 def reward_metrics(
-    reward_fn: RewardFn, episodes: Sequence[Episode], size: int | None = None, batch: int = 256
+    reward_fn: RewardFn,
+    episodes: Sequence[Episode],
+    size: int | None = None,
+    batch: int = 256,
+    style: Callable[[Episode], SceneStyle] = default_style,
 ) -> RewardMetrics:
     """Score ``reward_fn`` on ``episodes`` (the paper: the held-out embodiment's 400 test demos).
 
@@ -186,11 +217,25 @@ def reward_metrics(
         size: ``S`` in pixels, for a callable without a ``frame_size`` attribute (a loaded
             reward artefact has one).
         batch: frames per ``reward_fn`` call.
+        style: the scene each episode is drawn in (``recoloured_style()`` for the colour stress test).
     """
     size = reward_frame_size(reward_fn, size)
     if len(episodes) < 2:
         raise ValueError(f"need at least 2 episodes to rank, got {len(episodes)}")
-    predicted = predict_rewards(reward_fn, episodes, size=size, batch=batch)
+    return score_predictions(episodes, predict_rewards(reward_fn, episodes, size, batch, style), size)
+
+
+def ground_truth_metrics(episodes: Sequence[Episode]) -> RewardMetrics:
+    """The metrics of the ground-truth reward itself (Kendall's tau 1 by construction: a check of the metric)."""
+    return score_predictions(episodes, [np.asarray(e.rewards, np.float64) for e in episodes], 0)
+
+
+def score_predictions(
+    episodes: Sequence[Episode], predicted: Sequence[NDArray[np.float64]], size: int
+) -> RewardMetrics:
+    """``RewardMetrics`` of per-step predicted rewards (``predicted[i]``: ``(T_i,)`` for episode ``i``)."""
+    if len(episodes) < 2 or len(predicted) != len(episodes):
+        raise ValueError(f"need at least 2 episodes and one prediction each, got {len(episodes)}, {len(predicted)}")
     truth = np.array([e.ground_truth_return for e in episodes])
     pred = np.array([p.sum() for p in predicted])
     accuracy, n_pairs = pairwise_accuracy(truth, pred)
