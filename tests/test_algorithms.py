@@ -36,7 +36,12 @@ LEARNED = {
     "xprefs": ("xprefs.py", ["--n-pairs", "50", "--goal", "goalset"]),
     "xtriplets": ("xtriplets.py", []),
     "xirl_buckets": ("xirl_buckets.py", []),
+    "pixel_distance": ("pixel_distance.py", []),  # the walk-through of docs/adding-a-method.md
+    "nearest_goal": ("null_rewards.py", ["--kind", "nearest_goal"]),
+    "untrained_distance": ("null_rewards.py", ["--kind", "untrained_distance"]),
+    "untrained_scalar": ("null_rewards.py", ["--kind", "untrained_scalar"]),
 }
+NO_ITERATIONS = {"pixel_distance", "nearest_goal", "untrained_distance", "untrained_scalar"}
 
 
 def _run(script: str, *args: str) -> subprocess.CompletedProcess:
@@ -100,7 +105,8 @@ def test_random_policy_writes_the_reference_result(tmp_path):
 @pytest.mark.parametrize("name", sorted(LEARNED))
 def test_each_method_learns_a_portable_reward_then_trains_sac_with_it(name, built, tmp_path):
     script, extra = LEARNED[name]
-    common = [*TINY_SAC, "--iterations", "3", "--out-dir", str(tmp_path), *extra]
+    budget = [] if name in NO_ITERATIONS else ["--iterations", "3"]
+    common = [*TINY_SAC, *budget, "--out-dir", str(tmp_path), *extra]
     done = _run(script, *common, "--stage", "reward")
     assert done.returncode == 0, done.stderr
     record = read_result(tmp_path / "reward.json")
@@ -133,3 +139,10 @@ def test_results_record_the_methods_own_arguments(built, tmp_path):
     doc = json.loads((tmp_path / "reward.json").read_text())
     assert doc["method_args"]["n_pairs"] == 20 and doc["method_args"]["iterations"] == 2
     assert doc["labels"][0]["count"] == 20 and np.isfinite(doc["reward"]["learning_wall_time_s"])
+
+
+def test_the_walk_through_in_the_docs_is_the_file_ci_runs():
+    doc = (ALGORITHMS.parent / "docs" / "adding-a-method.md").read_text()
+    source = (ALGORITHMS / "pixel_distance.py").read_text()
+    block = doc.split("```python\nclass PixelDistance", 1)[1].split("```", 1)[0]
+    assert ("class PixelDistance" + block).strip() in source
