@@ -1,12 +1,18 @@
-"""SAC env steps/s under the protocol with the ground-truth reward and with a small CNN reward,
-and reward inference frames/s.
+"""Reward learning images/s per method, reward-artefact inference frames/s, and SAC steps/s with a learned reward.
 
-Run: ``pytest benchmarks/test_protocol_speed.py --benchmark-enable``. Both SAC runs use the
-``quick`` config's networks and batch on a short budget (updates included), in the same
-process, so their ratio is the learned reward's extra cost (target: <= 30 %).
+Run: ``pytest benchmarks/test_protocol_speed.py --benchmark-enable``. The two SAC runs use the
+``quick`` config's networks and batch on a short budget (updates included) in the same process,
+so their ratio is a learned reward's extra cost over the ground truth (target: <= 30 %). Reward
+learning runs each method's own ``learn_reward`` at its quick settings for a few iterations
+(data loading, goal embedding and kappa included, so short runs understate the steady rate).
 """
 
 from __future__ import annotations
+
+import importlib.util
+import sys
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,28 +20,58 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
-from mqme_bench import protocol  # noqa: E402
+from mqme_bench import data, protocol  # noqa: E402
+from mqme_bench.results import DatasetUsed, LabelsUsed  # noqa: E402
+from mqme_bench.rewards import load_reward, save_reward  # noqa: E402
 
+ALGORITHMS = Path(__file__).resolve().parent.parent / "algorithms"
 STEPS = 1200
-SIZE = 112
+METHODS = ("goal_classifier", "xirl", "xirl_buckets", "xprefs", "xrlhf", "xtriplets")
+ITERATIONS = 30
 
 
-class SmallCNN(torch.nn.Module):
-    """A reward model of the size the methods use at 112 px: 3 strided convs and a linear head."""
+def load(name: str):
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", ALGORITHMS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
 
-    def __init__(self) -> None:
-        super().__init__()
-        self.net = torch.nn.Sequential(
-            torch.nn.Conv2d(3, 16, 5, stride=2), torch.nn.ReLU(),
-            torch.nn.Conv2d(16, 32, 5, stride=2), torch.nn.ReLU(),
-            torch.nn.Conv2d(32, 32, 5, stride=2), torch.nn.ReLU(),
-            torch.nn.AdaptiveAvgPool2d(1), torch.nn.Flatten(), torch.nn.Linear(32, 1),
-        )  # fmt: skip
 
-    @torch.no_grad()
-    def __call__(self, frames: np.ndarray) -> np.ndarray:
-        x = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255
-        return self.net(x).squeeze(1).numpy().astype(np.float64)
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.mark.parametrize("name", METHODS)
+def test_reward_learning_images_per_second(benchmark, name):
+    algo = load(name)
+    args = replace(algo.Args(), iterations=ITERATIONS)
+    args.run.progress = False
+    learned = benchmark.pedantic(lambda: algo.learn_reward(args, "cpu"), rounds=1)
+    benchmark.extra_info["images"] = learned.images
+    benchmark.extra_info["images_per_s"] = learned.images / benchmark.stats.stats.mean
+
+
+def _quick_artefact(tmp_path: Path, size: int) -> Path:
+    """The quick encoder's distance-to-goal reward (random weights) as an artefact at ``size`` pixels."""
+    xirl = load("xirl")
+    args = replace(xirl.Args(), frame_size=size)
+    module = xirl.DistanceToGoalReward(xirl.make_encoder(args, 32).eval(), torch.zeros(32), 1.0)
+    path = tmp_path / f"quick{size}.onnx"
+    save_reward(module, path, frame_size=size, method="bench", kind="distance_to_goal")
+    return path
+
+
+@pytest.mark.parametrize("size", [64, 112])
+def test_reward_artefact_inference(benchmark, tmp_path, size):
+    reward = load_reward(_quick_artefact(tmp_path, size))
+    frames = np.random.default_rng(0).integers(0, 255, (256, size, size, 3), dtype=np.uint8)
+    benchmark.extra_info["frames_per_round"] = len(frames)
+    benchmark(reward, frames)
 
 
 def _config():
@@ -50,28 +86,29 @@ def _config():
     )
 
 
-@pytest.mark.parametrize("reward", ["ground_truth", "small_cnn"])
+@pytest.mark.parametrize("reward", ["ground_truth", "quick_artefact_64px"])
 def test_sac_steps(benchmark, tmp_path, reward):
-    fn = None if reward == "ground_truth" else SmallCNN()
+    learned = None if reward == "ground_truth" else load_reward(_quick_artefact(tmp_path, 64))
+    provenance = {}
+    if learned is not None:
+        demos = data.test_demos("mediumstick", progress=False)[:2]  # scoring kept out of the timing's way
+        provenance = {
+            "datasets": [DatasetUsed(data.MQME_DATASET, "train")],
+            "labels": [LabelsUsed("none", 0, {"note": "benchmark"})],
+            "test_demos": demos,
+        }
     benchmark.extra_info["env_steps_per_round"] = STEPS
     counter = iter(range(1000))
     benchmark.pedantic(
         lambda: protocol.run(
             "bench",
-            fn,
+            learned,
             config=_config(),
             out_dir=tmp_path / str(next(counter)),
             seed=0,
-            frame_size=SIZE,
             device="cpu",
             progress=False,
+            **provenance,
         ),
         rounds=2,
     )
-
-
-def test_reward_inference(benchmark):
-    frames = np.random.default_rng(0).integers(0, 255, (256, SIZE, SIZE, 3), dtype=np.uint8)
-    model = SmallCNN()
-    benchmark.extra_info["frames_per_round"] = len(frames)
-    benchmark(model, frames)

@@ -23,11 +23,21 @@ __all__ = [
     "SceneStyle",
     "blocks_in_goal",
     "get_embodiment",
+    "load_reward",
     "register_envs",
     "render_states",
 ]
 
 ENV_IDS: tuple[str, ...] = tuple(e.env_id for e in EMBODIMENTS.values())
+
+
+def __getattr__(name: str):
+    """``load_reward`` on first use (it imports onnxruntime, which ``import mqme_bench`` need not)."""
+    if name == "load_reward":
+        from mqme_bench.rewards import load_reward
+
+        return load_reward
+    raise AttributeError(f"module 'mqme_bench' has no attribute {name!r}")
 
 
 def register_envs() -> None:

@@ -97,7 +97,7 @@ def test_info_reports_blocks_success_and_world_state(env_id):
     assert info["blocks_in_goal"] == 0 and info["success"] is False
     assert info["world_state"].shape == (mqme_bench.STATE_DIM,) and info["world_state"].dtype == np.float64
     _, reward, _, _, info = env.step(env.action_space.sample())
-    assert reward == info["blocks_in_goal"] / 3
+    assert reward == info["blocks_in_goal"] / 3 == info["eval_score"]
 
 
 @pytest.mark.slow

@@ -198,3 +198,32 @@ def test_normalized_score_puts_random_at_0_and_the_oracle_at_100():
     assert normalized_score(0.5, random_score=0.1, oracle_score=0.9) == pytest.approx(50.0)
     with pytest.raises(ValueError, match="undefined"):
         normalized_score(0.5, random_score=0.3, oracle_score=0.3)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_kendall_tau_b_and_spearman_agree_with_scipy_on_random_and_tied_input(seed):
+    stats = pytest.importorskip("scipy.stats")
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(5, 300))
+    x = rng.integers(0, 4, n).astype(float)  # heavy ties, like returns of 0-3 blocks
+    y = x + rng.normal(0, 1.5, n) if seed % 2 else rng.integers(0, 6, n).astype(float)
+    assert kendall_tau(x, y) == pytest.approx(stats.kendalltau(x, y).statistic, abs=1e-12)
+    assert spearman(x, y) == pytest.approx(stats.spearmanr(x, y).statistic, abs=1e-12)
+
+
+def test_pairwise_accuracy_agrees_with_a_count_over_scipys_pair_signs():
+    stats = pytest.importorskip("scipy.stats")
+    rng = np.random.default_rng(7)
+    truth, pred = rng.integers(0, 4, 120).astype(float), rng.integers(0, 3, 120).astype(float)
+    i, j = np.triu_indices(len(truth), k=1)
+    scored = np.sign(truth[j] - truth[i]) != 0
+    agree = np.sign(truth[j] - truth[i])[scored] * np.sign(pred[j] - pred[i])[scored]
+    want = (np.sum(agree > 0) + 0.5 * np.sum(agree == 0)) / scored.sum()
+    accuracy, n_pairs = pairwise_accuracy(truth, pred)
+    assert accuracy == pytest.approx(want) and n_pairs == scored.sum()
+    # With no ties in pred, accuracy is (1 + tau_a over the scored pairs) / 2: scipy's tau-c/a relation.
+    untied = rng.permutation(120).astype(float)
+    acc, _ = pairwise_accuracy(truth, untied)
+    concordance = np.mean(np.sign(truth[j] - truth[i])[scored] * np.sign(untied[j] - untied[i])[scored])
+    assert acc == pytest.approx((1 + concordance) / 2)
+    assert stats.kendalltau(truth, untied).statistic == pytest.approx(kendall_tau(truth, untied))

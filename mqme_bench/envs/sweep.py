@@ -72,8 +72,10 @@ class SweepEnv(gym.Env):
     Truncation only, after 100 steps (50 for LongStick), by the registered ``TimeLimit``.
 
     ## Info
-    ``blocks_in_goal`` (int), ``success`` (all three in), ``world_state`` (``(20,)`` float64
-    body poses that determine the frame; see ``geometry``), ``scene`` (shapes and colours).
+    ``blocks_in_goal`` (int), ``eval_score`` (``blocks_in_goal / 3``: the original's per-step
+    ``eval_score``), ``success`` (all three in), ``world_state`` (``(20,)`` float64 body poses
+    that determine the frame; see ``geometry``). The episode's shapes and colours are
+    ``env.unwrapped.style``.
 
     ## Arguments
     ``gymnasium.make("MQME-Sweep-MediumStick-v0", obs_type="state", render_size=112,
@@ -173,7 +175,7 @@ class SweepEnv(gym.Env):
             colors = tuple(g.COLOR_NAMES[i] for i in rng.integers(len(g.COLOR_NAMES), size=g.NUM_DEBRIS))
         return Scene(debris_xy, shapes, colors, goal_color, dynamics)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         super().reset(seed=seed)
         scene = self._sample_scene()
         self._world = World(self.embodiment, scene)
@@ -183,7 +185,7 @@ class SweepEnv(gym.Env):
         self._state = self._world.state()
         return self._observation(), self._info(self._count_in_goal())
 
-    def step(self, action):
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self._world is None:
             raise RuntimeError("call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
@@ -215,6 +217,7 @@ class SweepEnv(gym.Env):
     def _info(self, blocks: int) -> dict[str, Any]:
         return {
             "blocks_in_goal": blocks,
+            "eval_score": blocks / g.NUM_DEBRIS,
             "success": blocks == g.NUM_DEBRIS,
             "world_state": self._state.copy(),
         }
