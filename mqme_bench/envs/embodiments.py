@@ -174,10 +174,21 @@ class Robot:
         self.target_speed = 0.0
         self.turn = 0.0
         self.finger_target = g.FINGER_OPEN_ANGLE
-        self._body, self._control = body._body, control._body
+        self._bind()
+
+    def _bind(self) -> None:
+        """Cache the raw Chipmunk handles ``update`` uses (rebuilt after unpickling)."""
+        self._body, self._control = self.body._body, self.control._body
         self._finger_handles = [
             (side, f._body, m._constraint) for side, f, m in zip((-1, 1), self.fingers, self.finger_motors)
         ]
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in ("_body", "_control", "_finger_handles")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind()
 
     def _finger_side(self, finger: pm.Body) -> int:
         return -1 if finger is self.fingers[0] else 1

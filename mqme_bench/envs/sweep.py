@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from mqme_bench.envs import geometry as g
 from mqme_bench.envs.embodiments import DYNAMICS_RANGES, Dynamics, get_embodiment
 from mqme_bench.envs.render import SceneStyle, get_renderer
-from mqme_bench.envs.world import CONTROL_HZ, Scene, World, state_observation
+from mqme_bench.envs.world import CONTROL_HZ, Scene, World, check_world_state, state_observation
 
 OBS_TYPES: Final = ("state", "pixels", "state_pixels")
 LAYOUTS: Final = ("random", "demo")
@@ -67,6 +67,15 @@ class SweepEnv(gym.Env):
     Robot at (0, -0.6) facing up. ``layout="random"`` (default, the original's TestLayout that
     XIRL trained on): the three debris share one y ~ U(-0.1, 0.5) and take three of the
     x-slots {-0.8, -0.32, 0.16, 0.64}. ``layout="demo"``: debris at (-0.5, 0), (0, 0), (0.5, 0).
+    ``reset(seed=s, options={"world_state": w})`` starts from the poses of a ``(20,)`` world
+    state ``w`` instead (at rest; the seed still draws the scene: shapes, colours, dynamics);
+    ``w`` is checked (shape, finite, bodies inside the arena, no fingers on a stick). Any other
+    option is refused.
+
+    ## Copying
+    ``copy.deepcopy(env)`` and ``pickle`` work at any time (the Chipmunk handles are rebuilt). A
+    copy taken at a reset steps exactly as the original; one taken mid-episode may differ by
+    round-off (about 1e-9 after contacts: Chipmunk's contact caches are not copied).
 
     ## Episode End
     Truncation only, after 100 steps (50 for LongStick), by the registered ``TimeLimit``.
@@ -176,9 +185,17 @@ class SweepEnv(gym.Env):
         return Scene(debris_xy, shapes, colors, goal_color, dynamics)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        options = dict(options or {})
+        start = options.pop("world_state", None)
+        if options:
+            raise ValueError(f"unknown reset option(s) {sorted(options)}; the one option is 'world_state'")
+        if start is not None:
+            start = check_world_state(start, self.embodiment)
         super().reset(seed=seed)
         scene = self._sample_scene()
         self._world = World(self.embodiment, scene)
+        if start is not None:
+            self._world.set_state(start)
         self._style = SceneStyle(
             self.embodiment.name, scene.debris_shapes, scene.debris_colors, scene.goal_color, self.view
         )

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Final
+from typing import Any, Final
 
 import numba
 import numpy as np
@@ -65,9 +65,21 @@ class World:
         ]
         self.robot = Robot(embodiment, space, scene.dynamics, g.DEMO_ROBOT_POSE)
         self._dt = 1.0 / CONTROL_HZ / SUBSTEPS
+        self._bind()
+
+    def _bind(self) -> None:
+        """Cache the raw Chipmunk handles the hot loops use (rebuilt after unpickling)."""
         self._pose_bodies = [b._body for b in (self.robot.body, *self.debris)]
         self._eye_bodies = [b._body for b in self.robot.eyes]
         self._finger_bodies = [b._body for b in self.robot.fingers]
+
+    def __getstate__(self) -> dict:
+        """Pickle the pymunk objects (pymunk copies bodies, shapes and joints) without the raw handles."""
+        return {k: v for k, v in self.__dict__.items() if k not in ("_pose_bodies", "_eye_bodies", "_finger_bodies")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind()
 
     def _add_walls(self) -> None:
         # Thick segments whose inner surfaces lie exactly on the arena bounds.
@@ -124,6 +136,26 @@ class World:
             robot.update()
             cp.cpSpaceStep(space, dt)
 
+    def set_state(self, state: NDArray[np.float64]) -> None:
+        """Place every body at the poses of ``state`` (``(STATE_DIM,)``, as ``state()`` lays it out), at rest.
+
+        Velocities are zero and the robot's controller is aligned with its body, as at a reset;
+        the caller checks that ``state`` is valid (``check_world_state``).
+        """
+        poses = [(state[k], state[k + 1], state[k + 2]) for k in range(0, 12, 3)]
+        for body, (x, y, angle) in zip((self.robot.body, *self.debris), poses):
+            body.position, body.angle = (float(x), float(y)), float(angle)
+        for i, eye in enumerate(self.robot.eyes):
+            eye.position, eye.angle = self.robot.body.position, float(state[g.PUPIL_ANGLES][i])
+        for i, finger in enumerate(self.robot.fingers):
+            x, y, angle = state[g.finger_slice(i)]
+            finger.position, finger.angle = (float(x), float(y)), float(angle)
+        control = self.robot.control
+        control.position, control.angle = self.robot.body.position, self.robot.body.angle
+        for body in (self.robot.body, *self.debris, *self.robot.eyes, *self.robot.fingers, control):
+            body.velocity, body.angular_velocity = (0.0, 0.0), 0.0
+        self.space.reindex_static()
+
     def state(self) -> NDArray[np.float64]:
         """The world state: ``(STATE_DIM,)`` float64 poses, laid out as in ``geometry``."""
         values = []
@@ -138,6 +170,30 @@ class World:
         out = np.zeros(g.STATE_DIM)
         out[: len(values)] = values
         return out
+
+
+POSITION_LIMIT: Final = 1.2
+"""How far from the centre a body may sit in a world state handed to ``reset`` (the walls are at 1.1)."""
+
+
+def check_world_state(state: Any, embodiment: Embodiment) -> NDArray[np.float64]:
+    """``state`` as a ``(STATE_DIM,)`` float64 world state, or ``ValueError`` saying what is wrong with it."""
+    try:
+        arr = np.asarray(state, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"world_state must be {g.STATE_DIM} numbers, got {type(state).__name__}") from err
+    if arr.shape != (g.STATE_DIM,):
+        raise ValueError(f"world_state must have shape ({g.STATE_DIM},), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError("world_state must be finite")
+    xy = np.concatenate([arr[k : k + 2] for k in range(0, 12, 3)])
+    if embodiment.is_gripper:
+        xy = np.concatenate([xy, arr[g.finger_slice(0)][:2], arr[g.finger_slice(1)][:2]])
+    elif np.any(arr[g.finger_slice(0).start :] != 0):
+        raise ValueError(f"world_state of the {embodiment.name} has no fingers: entries 14-19 must be 0")
+    if np.abs(xy).max() > POSITION_LIMIT:
+        raise ValueError(f"world_state puts a body outside the arena (|x|, |y| <= {POSITION_LIMIT})")
+    return arr
 
 
 def state_observation(state: NDArray[np.float64], embodiment: Embodiment) -> NDArray[np.float32]:

@@ -1,0 +1,73 @@
+"""Copying an env (deepcopy, pickle) and starting it from a given world state."""
+
+from __future__ import annotations
+
+import copy
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import mqme_bench  # noqa: F401 - registers the envs
+
+
+def _actions(env: gym.Env, n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(-1, 1, (n, env.action_space.shape[0])).astype(np.float32)
+
+
+@pytest.mark.parametrize("copier", [copy.deepcopy, lambda e: pickle.loads(pickle.dumps(e))])
+def test_a_copy_taken_at_reset_steps_exactly_as_the_original(env_id, copier):
+    env = gym.make(env_id)
+    env.reset(seed=4)
+    twin = copier(env)
+    for a in _actions(env, 40):
+        ours, theirs = env.step(a), twin.step(a)
+        np.testing.assert_array_equal(ours[0], theirs[0])
+        np.testing.assert_array_equal(ours[4]["world_state"], theirs[4]["world_state"])
+
+
+def test_a_copy_taken_mid_episode_goes_on_to_round_off(env_id):
+    env = gym.make(env_id)
+    env.reset(seed=5)
+    actions = _actions(env, 60, seed=1)
+    for a in actions[:25]:
+        env.step(a)
+    twin = copy.deepcopy(env)
+    for a in actions[25:]:
+        ours, theirs = env.step(a)[4]["world_state"], twin.step(a)[4]["world_state"]
+        np.testing.assert_allclose(ours, theirs, atol=1e-6)
+    assert env.unwrapped.style == twin.unwrapped.style
+
+
+def test_reset_from_a_world_state_starts_there(env_id):
+    env = gym.make(env_id)
+    _, info = env.reset(seed=2)
+    for a in _actions(env, 30, seed=2):
+        _, _, _, _, info = env.step(a)
+    state = info["world_state"]
+    _, started = env.reset(seed=2, options={"world_state": state})
+    np.testing.assert_allclose(started["world_state"], state, atol=1e-12)
+    assert started["blocks_in_goal"] == info["blocks_in_goal"]
+
+
+@pytest.mark.parametrize(
+    ("state", "message"),
+    [
+        (np.zeros(19), r"shape \(20,\)"),
+        (np.full(20, np.nan), "finite"),
+        ("abc", "20 numbers"),
+        (np.r_[5.0, np.zeros(19)], "outside the arena"),
+        (np.r_[np.zeros(14), np.ones(6)], "no fingers"),
+    ],
+)
+def test_an_invalid_world_state_is_refused(state, message):
+    env = gym.make("MQME-Sweep-MediumStick-v0")
+    with pytest.raises(ValueError, match=message):
+        env.reset(seed=0, options={"world_state": state})
+
+
+def test_an_unknown_reset_option_is_refused():
+    env = gym.make("MQME-Sweep-MediumStick-v0")
+    with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['layout'\]"):
+        env.reset(seed=0, options={"layout": "demo"})
