@@ -99,14 +99,10 @@ def _dataset_verify(args: argparse.Namespace) -> int:
 
 
 def _dataset_info(args: argparse.Namespace) -> int:
-    from mqme_bench.data import data_root, get_card, load
-    from mqme_bench.data.build import build
+    from mqme_bench.data import get_card, load_or_build
 
     card = get_card(args.dataset_id)
-    if not (data_root() / card.id).exists():
-        print(f"{card.id} is not built yet under {data_root()}; building it now (deterministic)")
-        build(card.id)
-    counts = load(card.id, split=None).counts()
+    counts = load_or_build(card.id, split=None).counts()
     levels = sorted({lv for lv_counts in card.per_level.values() for lv in lv_counts})
     print(f"{card.id}: {card.description}\n")
     header = "| embodiment | split | " + " | ".join(f"{lv} blocks" for lv in levels) + " | total |"
@@ -127,12 +123,12 @@ def _dataset_card(args: argparse.Namespace) -> int:
 
 
 def _dataset_export(args: argparse.Namespace) -> int:
-    from mqme_bench.data import get_card, load
+    from mqme_bench.data import get_card, load_or_build
     from mqme_bench.data.export import export_minari, export_xirl
 
     card = get_card(args.dataset_id)
     split = None if args.split == "both" else args.split
-    episodes = load(card.id, split=split, embodiments=args.embodiments)
+    episodes = load_or_build(card.id, split=split, embodiments=args.embodiments)
     if args.format == "xirl":
         out = export_xirl(episodes, args.out, size=args.size, overwrite=args.overwrite)
     else:

@@ -1,7 +1,7 @@
 """Versioned MQME datasets: cards, build, verify, load, and synthetic labelers.
 
 from mqme_bench import data
-train = data.load("mqme-sweep-v0", split="train", embodiments=["gripper", "shortstick", "longstick"])
+train = data.load_or_build("mqme-sweep-v0", split="train", embodiments=["gripper", "shortstick", "longstick"])
 prefs = data.preference_pairs(train, held_out="mediumstick", n_pairs=5000, seed=0)
 """
 

@@ -41,10 +41,13 @@ def load_or_build(
     """``load`` that first builds the dataset if it is not built yet (about a minute on 2 cores, with a progress bar).
 
     The build holds a lock file beside the dataset, so concurrent callers build it once.
+    ``load`` itself never builds: it names the command that does (``mqme-bench dataset build``).
     """
     root = root or data_root()
     card = get_card(dataset)
     if not (root / card.id).is_dir():
+        if progress:
+            print(f"{card.id} is not built yet under {root}; building it now (deterministic, about a minute)")
         root.mkdir(parents=True, exist_ok=True)
         with FileLock(str(root / f"{card.id}.lock")):
             build(card, root=root, progress=progress)  # a no-op if another process finished it meanwhile
