@@ -630,3 +630,40 @@ def success_rate(embodiment: str, episodes: int = 200, seed: int = 0, progress: 
         successes += info["blocks_in_goal"] == g.NUM_DEBRIS
     env.close()
     return successes / episodes
+
+
+REFERENCE_SEED: Final = 2_000_000_000
+"""First ``reset`` seed of ``reference_returns``'s episodes (apart from datasets' and the protocol's seeds)."""
+
+
+def reference_returns(embodiment: str, episodes: int = 50, seed: int = REFERENCE_SEED) -> tuple[float, float]:
+    """Mean ground-truth return of the uniform-random policy and of the scripted expert, same episodes.
+
+    Episodes reset with ``seed + i`` (env default layouts); random actions come from
+    ``numpy.random.default_rng(seed)``. These are D4RL's / Minari's ``ref_min_score`` and
+    ``ref_max_score`` of the embodiment.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    spec = get_embodiment(embodiment)
+    env = gym.make(spec.env_id)
+    rng = np.random.default_rng(seed)
+    expert = make_expert(spec.name)
+    means = []
+    for policy in ("random", "expert"):
+        total = 0.0
+        for i in range(episodes):
+            _, info = env.reset(seed=seed + i)
+            expert.reset()
+            done = False
+            while not done:
+                if policy == "random":
+                    action = rng.uniform(-1.0, 1.0, spec.action_dim).astype(np.float32)
+                else:
+                    action = expert.act(info["world_state"])
+                _, reward, terminated, truncated, info = env.step(action)
+                total += reward
+                done = terminated or truncated
+        means.append(total / episodes)
+    env.close()
+    return means[0], means[1]

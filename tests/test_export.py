@@ -182,6 +182,16 @@ def test_minari_round_trip_via_load_dataset(minari: Any, episodes: EpisodeSet, m
             assert meta["rewards_sum"] == pytest.approx(e.ground_truth_return)
 
 
+def test_minari_normalised_scores_run_from_random_to_the_scripted_expert(minari: Any, minari_env: Path) -> None:
+    from mqme_bench.experts import reference_returns
+
+    ds = minari.load_dataset(minari_dataset_id(TINY_ID, "longstick", "train"))
+    random_return, expert_return = reference_returns("longstick")
+    assert expert_return > random_return + 10  # the expert pushes all three in most episodes
+    scores = minari.get_normalized_score(ds, np.array([random_return, expert_return]))
+    np.testing.assert_allclose(scores, [0.0, 1.0])
+
+
 def test_minari_recovers_the_registered_env(minari: Any, minari_env: Path) -> None:
     ds = minari.load_dataset(minari_dataset_id(TINY_ID, "gripper", "train"))
     env = ds.recover_environment()

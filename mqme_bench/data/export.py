@@ -54,6 +54,7 @@ from mqme_bench.data.cards import ID_PATTERN, SPLITS, get_card
 from mqme_bench.data.dataset import Episode
 from mqme_bench.envs.embodiments import get_embodiment
 from mqme_bench.envs.world import state_observation
+from mqme_bench.experts import reference_returns
 
 XIRL_SPLITS = {"train": "train", "test": "valid"}
 REWARDS_FILE = "rewards.json"
@@ -176,6 +177,7 @@ def export_minari(
     author_email: str | None = None,
     code_permalink: str | None = None,
     description: str | None = None,
+    reference_episodes: int = 50,
 ) -> Path:
     """Write episodes as Minari datasets, one per (embodiment, split); see the module docstring.
 
@@ -198,6 +200,10 @@ def export_minari(
             (need pyarrow).
         author, author_email, code_permalink, description: Minari provenance metadata; the
             description defaults to the card's (plus the embodiment and split).
+        reference_episodes: episodes of the uniform-random policy and of the scripted expert
+            whose mean returns become ``ref_min_score`` and ``ref_max_score`` (so
+            ``minari.get_normalized_score`` works), per embodiment
+            (``experts.reference_returns``).
 
     Returns:
         The Minari datasets root written into.
@@ -253,6 +259,7 @@ def export_minari(
             if ns not in existing:
                 create_namespace(ns, description=text)
 
+        references = {emb: reference_returns(emb, reference_episodes) for emb in sorted({e for e, _ in groups})}
         for (emb, split), group in groups.items():
             spec = gym.spec(get_embodiment(emb).env_id)
             spec = dataclasses.replace(spec, kwargs={**spec.kwargs, **env_kwargs})
@@ -275,6 +282,8 @@ def export_minari(
                         description=f"{text} Embodiment {emb}, split {split}.",
                         data_format=data_format,
                         requirements=[f"mqme-bench>={__version__}"],
+                        ref_min_score=references[emb][0],
+                        ref_max_score=references[emb][1],
                         jpeg_encoding=False,
                     )
                     ds.storage.update_episode_metadata([_episode_metadata(e) for e in group])
