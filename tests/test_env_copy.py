@@ -71,3 +71,17 @@ def test_an_unknown_reset_option_is_refused():
     env = gym.make("MQME-Sweep-MediumStick-v0")
     with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['layout'\]"):
         env.reset(seed=0, options={"layout": "demo"})
+
+
+def test_gymnasiums_video_recorder_works_with_the_video_extra(tmp_path):
+    pytest.importorskip("moviepy")
+    from gymnasium.wrappers import RecordVideo
+
+    env = RecordVideo(gym.make("MQME-Sweep-LongStick-v0"), str(tmp_path), episode_trigger=lambda k: True)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        *_, terminated, truncated, _ = env.step(env.action_space.sample())
+        done = terminated or truncated
+    env.close()
+    assert [p.name for p in tmp_path.glob("*.mp4")] == ["rl-video-episode-0.mp4"]
