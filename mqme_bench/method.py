@@ -99,6 +99,12 @@ class RunArgs:
     """show progress bars"""
     capture_video: bool = False
     """write the first evaluation episode of every evaluation to `<out_dir>/videos/*.mp4`"""
+    track: bool = False
+    """mirror the RL stage's TensorBoard logs to Weights & Biases (pip install 'mqme-bench[track]')"""
+    wandb_project_name: str = "mqme-bench"
+    """the Weights & Biases project"""
+    wandb_entity: str | None = None
+    """the Weights & Biases entity (team); default your own"""
 
 
 Run = Annotated[RunArgs, tyro.conf.OmitArgPrefixes]
@@ -227,6 +233,7 @@ def run_method(
     out = run_dir(run, name, config)
     device = _seed_everything(run)
     provenance = {"method_file": results.method_file_info(file), "method_args": method_args(args)}
+    tracking = protocol.Tracking(run.wandb_project_name, run.wandb_entity) if run.track else None
     if learn_reward is None:
         return protocol.run(
             name,
@@ -239,6 +246,7 @@ def run_method(
             overwrite=run.overwrite,
             progress=run.progress,
             capture_video=run.capture_video,
+            tracking=tracking,
             **provenance,
         )
     record_path = out / REWARD_RESULT_FILE
@@ -267,6 +275,7 @@ def run_method(
         overwrite=run.overwrite,
         progress=run.progress,
         capture_video=run.capture_video,
+        tracking=tracking,
         **provenance,
     )
 

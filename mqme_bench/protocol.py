@@ -19,18 +19,22 @@ them from the run seed (SB3's ``seed=``) and checkpoints save and restore their 
 Output, in ``out_dir``: ``result.json`` (``mqme_bench.results``; a running version is written at
 each checkpoint), ``model.zip`` (the final policy), ``tb/`` (TensorBoard: ``charts/eval_score``,
 ``charts/eval_return``, ``charts/episodic_return`` (the reward being optimised),
-``charts/episodic_final_blocks``, ``charts/SPS``, ``losses/actor_loss``, ``losses/critic_loss``,
-``losses/alpha``, ``losses/alpha_loss``) and, while running, ``checkpoints/``. Checkpoints are
-taken after an evaluation at episode boundaries (SB3 model with optimisers, replay buffer, RNG
-states, curve so far). Run the same call again after a crash and it resumes from the last one,
-reproducing the uninterrupted run exactly on the same CPU machine (CUDA kernels need not repeat
-bit for bit); a checkpoint that cannot be read is discarded and the run restarts cleanly. A
-finished result is never overwritten unless ``overwrite=True``. The reward callable must be
-deterministic and stateless across calls.
+``charts/episodic_length``, ``charts/episodic_final_blocks``, ``charts/SPS``,
+``losses/actor_loss``, ``losses/critic_loss`` (also as CleanRL's ``losses/qf_loss``),
+``losses/qf1_values``, ``losses/qf2_values``, ``losses/alpha``, ``losses/alpha_loss``, and the
+run's hyperparameters as text; mirrored to Weights & Biases with ``tracking``) and, while
+running, ``checkpoints/``. Checkpoints are taken after an evaluation at episode boundaries (SB3
+model with optimisers, replay buffer, RNG states, curve so far). Run the same call again after a
+crash and it resumes from the last one, reproducing the uninterrupted run exactly on the same
+CPU machine (CUDA kernels need not repeat bit for bit); a checkpoint that cannot be read is
+discarded and the run restarts cleanly. A finished result is never overwritten unless
+``overwrite=True``. The reward callable must be deterministic and stateless across calls.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import os
 import pickle
 import random
@@ -78,6 +82,7 @@ __all__ = [
     "PAPER_STEPS",
     "QUICK",
     "ProtocolConfig",
+    "Tracking",
     "config_for",
     "make_env",
     "make_training_env",
@@ -272,6 +277,17 @@ def named_config(config: ProtocolConfig, name: str, embodiment: str = "mediumsti
     return replace(config, name=name if replace(config, name=base.name) == base else f"{name}-custom")
 
 
+@dataclass(frozen=True)
+class Tracking:
+    """Weights & Biases tracking of a run (CleanRL's ``--track``): it mirrors the TensorBoard scalars.
+
+    ``WANDB_MODE=offline`` keeps everything on disk (``<out_dir>/wandb``) for a later ``wandb sync``.
+    """
+
+    project: str = "mqme-bench"
+    entity: str | None = None
+
+
 def training_seed(seed: int, env_index: int, episode: int, n_envs: int) -> int:
     """The ``reset`` seed of training episode ``episode`` of sub-env ``env_index`` in a run with ``seed``."""
     return seed * SEED_BLOCK + episode * n_envs + env_index
@@ -350,9 +366,30 @@ class _SAC(SAC):
         try:
             for _ in range(gradient_steps):
                 self.tau = tau if self._n_updates % interval == 0 else 0.0  # tau 0 leaves the targets as they are
-                super().train(1, batch_size)
+                with self._recording_q_values() as q:
+                    super().train(1, batch_size)
+                if q:
+                    self.logger.record("train/qf1_values", q[0])
+                    self.logger.record("train/qf2_values", q[1])
         finally:
             self.target_update_interval, self.tau = interval, tau
+
+    @contextlib.contextmanager
+    def _recording_q_values(self):
+        """The twin critics' mean Q of the replayed (state, action) pairs of one update (their first call)."""
+        forward, seen = self.critic.forward, []
+
+        def record(*inputs):
+            q = forward(*inputs)
+            if not seen:
+                seen.extend(float(v.detach().mean()) for v in q)
+            return q
+
+        self.critic.forward = record
+        try:
+            yield seen
+        finally:
+            del self.critic.forward
 
 
 class _Evaluator:
@@ -398,11 +435,13 @@ def _write_video(path: Path, frames: list[NDArray[np.uint8]]) -> None:
 
 
 _SB3_SCALARS: Final = {
-    "train/actor_loss": "losses/actor_loss",
-    "train/critic_loss": "losses/critic_loss",
-    "train/ent_coef": "losses/alpha",
-    "train/ent_coef_loss": "losses/alpha_loss",
-    "time/fps": "charts/SPS",
+    "train/actor_loss": ("losses/actor_loss",),
+    "train/critic_loss": ("losses/critic_loss", "losses/qf_loss"),  # CleanRL's name for the twin-critic loss
+    "train/qf1_values": ("losses/qf1_values",),
+    "train/qf2_values": ("losses/qf2_values",),
+    "train/ent_coef": ("losses/alpha",),
+    "train/ent_coef_loss": ("losses/alpha_loss",),
+    "time/fps": ("charts/SPS",),
 }
 
 
@@ -414,8 +453,8 @@ class _Scalars(KVWriter):
 
     def write(self, key_values: dict[str, Any], key_excluded: dict[str, Any], step: int = 0) -> None:
         for key, value in key_values.items():
-            if key in _SB3_SCALARS:
-                self.writer.add_scalar(_SB3_SCALARS[key], value, step)
+            for name in _SB3_SCALARS.get(key, ()):
+                self.writer.add_scalar(name, value, step)
 
     def close(self) -> None:
         """The run closes the writer."""
@@ -437,16 +476,19 @@ class _Progress(BaseCallback):
         super().__init__()
         self.bar, self.writer, self.user_on_step = bar, writer, on_step
         self.returns = np.zeros(n_envs)
+        self.lengths = np.zeros(n_envs, np.int64)
 
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)
         self.returns += self.locals["rewards"]
+        self.lengths += 1
         for i in np.flatnonzero(self.locals["dones"]):
             if self.writer is not None:
                 self.writer.add_scalar("charts/episodic_return", self.returns[i], self.num_timesteps)
+                self.writer.add_scalar("charts/episodic_length", self.lengths[i], self.num_timesteps)
                 blocks = self.locals["infos"][i]["blocks_in_goal"]
                 self.writer.add_scalar("charts/episodic_final_blocks", blocks, self.num_timesteps)
-            self.returns[i] = 0.0
+            self.returns[i], self.lengths[i] = 0.0, 0
         if self.user_on_step is not None:
             self.user_on_step(self.num_timesteps)
         return True
@@ -571,6 +613,14 @@ def _check_provenance(reward_info: RewardInfo, datasets: Sequence[DatasetUsed], 
         raise ValueError(f"reward_info.kind must be 'learned' for a reward callable, got {reward_info.kind!r}")
 
 
+def _import_wandb() -> Any:
+    try:
+        import wandb
+    except ImportError as err:
+        raise ImportError("tracking needs wandb: pip install 'mqme-bench[track]'") from err
+    return wandb
+
+
 def _device(device: str) -> str:
     if device == "auto":
         return "cuda" if torch.cuda.is_available() else "cpu"
@@ -596,6 +646,7 @@ def run(
     progress: bool = True,
     on_step: Callable[[int], None] | None = None,
     capture_video: bool = False,
+    tracking: Tracking | None = None,
 ) -> Result:
     """Train SAC on ``embodiment`` with ``reward``, evaluate it with the ground truth, write ``out_dir/result.json``.
 
@@ -628,9 +679,11 @@ def run(
             simulate a crash).
         capture_video: write the first evaluation episode of every evaluation as
             ``out_dir/videos/eval_step<step>.mp4``.
+        tracking: mirror the TensorBoard logs to Weights & Biases (``pip install wandb``).
     """
     emb = get_embodiment(embodiment)
     _check_run(config, emb, seed)
+    wandb = _import_wandb() if tracking is not None else None
     datasets = list(datasets)
     if reward is None:
         if reward_info is not None or datasets or labels or test_demos is not None:
@@ -685,7 +738,26 @@ def run(
         state["resumed_at"].append(model.num_timesteps)
     video_dir = out / "videos" if capture_video else None
     evaluator = _Evaluator(emb.name, config.eval_episodes, config.frame_stack, video_dir)
+    hyperparameters = {"method": method, "embodiment": emb.name, "seed": seed, **config.to_dict()}
+    hyperparameters.update({f"reward.{k}": v for k, v in asdict(reward_info).items()})
+    hyperparameters.update({f"method.{k}": v for k, v in (method_args or {}).items()})
+    if wandb is not None:
+        run_id = hashlib.sha256(repr(sorted(identity.items())).encode()).hexdigest()[:16]  # the same run resumes
+        out.mkdir(parents=True, exist_ok=True)
+        wandb.init(
+            project=tracking.project,
+            entity=tracking.entity,
+            name=f"{method}__{emb.name}__{config.name}__seed{seed}",
+            id=run_id,
+            resume="allow",
+            config=results.jsonable(hyperparameters),
+            dir=str(out),
+            sync_tensorboard=True,
+        )
     writer = _summary_writer(out / "tb", purge_step=model.num_timesteps if resumed else None)
+    if writer is not None and resumed is None:
+        table = "\n".join(f"|{k}|{v}|" for k, v in hyperparameters.items())
+        writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
     model.set_logger(Logger(None, [_Scalars(writer)] if writer is not None else []))
     git_commit, git_dirty = results.git_state()
     hardware = results.hardware_info(device)
@@ -739,6 +811,8 @@ def run(
     finally:
         if writer is not None:
             writer.close()
+        if wandb is not None:
+            wandb.finish()
         evaluator.close()
         venv.close()
     final = result("finished")

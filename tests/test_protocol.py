@@ -286,3 +286,24 @@ def test_capture_video_writes_one_evaluation_rollout_per_evaluation(tmp_path):
     videos = sorted((tmp_path / "videos").glob("*.mp4"))
     assert [v.name for v in videos] == ["eval_step00000000.mp4", "eval_step00000100.mp4", "eval_step00000200.mp4"]
     assert len(iio.imread(videos[-1])) == 51  # reset frame + 50 LongStick steps
+
+
+def test_tensorboard_holds_cleanrls_scalars_and_the_hyperparameters(tmp_path):
+    _run(tmp_path)
+    accumulator = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
+    events = accumulator.EventAccumulator(str(tmp_path / "tb"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"charts/episodic_length", "losses/qf1_values", "losses/qf2_values", "losses/qf_loss"} <= tags
+    assert [e.value for e in events.Scalars("charts/episodic_length")] == [50.0] * 4  # LongStick episodes
+    assert "hyperparameters/text_summary" in events.Tags()["tensors"]
+
+
+def test_tracking_mirrors_the_run_to_weights_and_biases_offline(tmp_path, monkeypatch):
+    pytest.importorskip("wandb")
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    result = _run(tmp_path, config=replace(TINY, total_steps=100), tracking=protocol.Tracking(project="test"))
+    runs = list((tmp_path / "wandb").glob("offline-run-*"))
+    assert len(runs) == 1 and list(runs[0].glob("*.wandb"))
+    assert result.status == "finished"
