@@ -607,14 +607,30 @@ def _git(root: Path, *args: str) -> str:
     return done.stdout
 
 
-def git_state(root: str | os.PathLike | None = None) -> tuple[str | None, bool | None]:
-    """(commit, dirty) of the mqme-bench checkout (default: ``package_checkout()``); (None, None) if there is none.
+def installed_commit() -> str | None:
+    """The commit pip recorded for an install from a git URL (``direct_url.json``'s ``vcs_info``), or None."""
+    from importlib import metadata
 
-    Dirty counts uncommitted changes and untracked files that are not ignored.
+    try:
+        text = metadata.distribution("mqme-bench").read_text("direct_url.json")
+        commit = json.loads(text or "{}").get("vcs_info", {}).get("commit_id")
+    except (metadata.PackageNotFoundError, ValueError, AttributeError):
+        return None
+    return commit if isinstance(commit, str) and re.fullmatch(r"[0-9a-f]{40}", commit) else None
+
+
+def git_state(root: str | os.PathLike | None = None) -> tuple[str | None, bool | None]:
+    """(commit, dirty) of the mqme-bench source this package runs from; (None, None) if unknown.
+
+    From a checkout (default: ``package_checkout()``): its HEAD, and dirty if it has uncommitted
+    changes or untracked files that are not ignored. From an install out of a git URL: the
+    commit pip recorded (``installed_commit``), not dirty. A release install records None: its
+    ``package_version`` names it.
     """
     folder = Path(root) if root is not None else package_checkout()
     if folder is None:
-        return None, None
+        commit = installed_commit() if root is None else None
+        return (commit, False) if commit is not None else (None, None)
     try:
         commit = _git(folder, "rev-parse", "HEAD").strip()
         status = _git(folder, "status", "--porcelain", "--untracked-files=normal")

@@ -293,8 +293,11 @@ def test_a_foreign_repository_is_never_taken_for_the_package_checkout(tmp_path, 
     fake.parent.mkdir()
     fake.write_text("")
     monkeypatch.setattr(results, "__file__", str(fake))
+    monkeypatch.setattr(results, "installed_commit", lambda: None)
     assert results.package_checkout() is None
     assert results.git_state() == (None, None)
+    monkeypatch.setattr(results, "installed_commit", lambda: "c" * 40)  # pip install git+https://...@<commit>
+    assert results.git_state() == ("c" * 40, False)
 
 
 def test_a_method_file_is_hashed_and_an_untracked_one_is_not_clean(tmp_path):
