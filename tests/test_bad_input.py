@@ -75,3 +75,24 @@ def test_render_rejects_malformed_world_states():
         mqme_bench.render_states(np.zeros((4, 7)))
     with pytest.raises(ValueError, match="NaN"):
         mqme_bench.render_states(np.full((1, mqme_bench.STATE_DIM), np.nan))
+
+
+@pytest.mark.parametrize("flag", ["dense_reward", "random_shapes", "random_colors", "random_dynamics"])
+@pytest.mark.parametrize("value", ["false", "no", 0, None])
+def test_flags_must_be_booleans_not_truthy_strings(flag, value):
+    with pytest.raises(ValueError, match=f"{flag} must be True or False"):
+        gym.make("MQME-Sweep-MediumStick-v0", **{flag: value})
+
+
+@pytest.mark.parametrize("size", [112.0, None, "112", (64,), (64, 64, 3), True, 4, 100_000, (64, 10_000)])
+def test_a_bad_render_size_is_refused_by_name(size):
+    with pytest.raises(ValueError, match=r"frame size must be an int or \(height, width\) of ints in \[8, 2048\]"):
+        gym.make("MQME-Sweep-MediumStick-v0", render_size=size)
+
+
+@pytest.mark.parametrize("action", ["left", {"speed": 1}, [1 + 2j, 0.0], object()])
+def test_actions_that_are_not_numbers_get_an_error_naming_the_action(action):
+    env = gym.make("MQME-Sweep-MediumStick-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action must be"):
+        env.step(action)

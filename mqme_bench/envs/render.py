@@ -394,10 +394,21 @@ def _render_background(out, tables):  # pragma: no cover - compiled
     )
 
 
+MAX_FRAME_SIZE: Final = 2048
+"""Largest frame side in pixels (a 2048 x 2048 frame is 12 MB)."""
+
+
 def _parse_size(size: int | tuple[int, int]) -> tuple[int, int]:
-    h, w = (size, size) if isinstance(size, (int, np.integer)) else tuple(size)
-    if not (isinstance(h, (int, np.integer)) and isinstance(w, (int, np.integer))) or h < 8 or w < 8:
-        raise ValueError(f"frame size must be an int or (height, width) of ints >= 8, got {size!r}")
+    want = f"an int or (height, width) of ints in [8, {MAX_FRAME_SIZE}]"
+    is_int = lambda v: isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))  # noqa: E731
+    if is_int(size):
+        h = w = size
+    elif isinstance(size, (tuple, list)) and len(size) == 2:
+        h, w = size
+    else:
+        raise ValueError(f"frame size must be {want}, got {size!r}")
+    if not (is_int(h) and is_int(w)) or not (8 <= h <= MAX_FRAME_SIZE and 8 <= w <= MAX_FRAME_SIZE):
+        raise ValueError(f"frame size must be {want}, got {size!r}")
     return int(h), int(w)
 
 

@@ -122,6 +122,11 @@ class SweepEnv(gym.Env):
             valid = [k for k in inspect.signature(SweepEnv).parameters if k != "unknown"]
             raise ValueError(f"unknown argument(s) {sorted(unknown)} for SweepEnv; valid arguments are {valid}")
         self.embodiment = get_embodiment(embodiment)
+        flags = {"random_shapes": random_shapes, "random_colors": random_colors}
+        flags.update(random_dynamics=random_dynamics, dense_reward=dense_reward)
+        for name, value in flags.items():
+            if not isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {value!r}")
         for name, value, choices in (("obs_type", obs_type, OBS_TYPES), ("layout", layout, LAYOUTS)):
             if value not in choices:
                 raise ValueError(f"unknown {name} {value!r}; choose one of {list(choices)}")
@@ -205,7 +210,10 @@ class SweepEnv(gym.Env):
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self._world is None:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=np.float64)
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"action must be {self.action_space.shape[0]} real numbers, got {action!r}") from err
         if a.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
         if not np.isfinite(a).all():
