@@ -8,7 +8,7 @@ present) and prints two tables for one held-out embodiment and config:
    reward-learning wall time and images per seed, and the command of a cell;
 2. per method: the gain over the best null row of the same kind of reward (distance to goal,
    or a scalar / probability), with its standard deviation over seeds, and the stress columns
-   (recoloured test demos, each training embodiment's test demos).
+   (recoloured test demos, near misses, each training embodiment's test demos).
 
     python leaderboard/reward_table.py --embodiment mediumstick --config quick
 """
@@ -116,10 +116,9 @@ def table(root: Path, embodiment: str, config: str) -> str:
             best_null[kind] = max(options)
     trains = training_embodiments(embodiment)
     gain_rows = [
-        "| method | kind | best null of its kind (tau) | gain over it | beats it? | recoloured test tau | "
-        + " | ".join(f"{e} test tau" for e in trains)
-        + " |",
-        "|---|---|---|---:|---|---:|" + "---:|" * len(trains),
+        "| method | kind | best null of its kind (tau) | gain over it | beats it? | recoloured test tau "
+        "| near-miss tau | " + " | ".join(f"{e} test tau" for e in trains) + " |",
+        "|---|---|---|---:|---|---:|---:|" + "---:|" * len(trains),
     ]
     for method in [*LEARNED, *NULLS]:
         got = found[method]
@@ -139,10 +138,13 @@ def table(root: Path, embodiment: str, config: str) -> str:
             null_text = f"{null[1]} ({null[0]:.3f})"
         stress = [doc for _, doc in got if doc is not None]
         recoloured = mean_sd([tau(d["metrics"]["recoloured_test"]) for d in stress])
+        near = mean_sd([tau(d["metrics"]["nearmiss_test"]) for d in stress if "nearmiss_test" in d["metrics"]])
         per_emb = [mean_sd([tau(d["metrics"][f"test_{e}"]) for d in stress]) for e in trains]
         label = method if method in LEARNED else f"*null:* {method}"
         gain_rows.append(
-            f"| {label} | {kind} | {null_text} | {gain} | {verdict} | {recoloured} | " + " | ".join(per_emb) + " |"
+            f"| {label} | {kind} | {null_text} | {gain} | {verdict} | {recoloured} | {near} | "
+            + " | ".join(per_emb)
+            + " |"
         )
     return "\n".join(rows) + "\n\n" + "\n".join(gain_rows) + "\n"
 

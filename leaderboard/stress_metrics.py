@@ -6,7 +6,10 @@ For each ``<root>/<method>/<held-out>/<config>/seed<k>/reward.onnx`` (with its `
   random debris and goal colours (``metrics.recoloured_style()``): does the reward read the
   task or the palette?
 * ``test_<embodiment>``: the test demos of each *training* embodiment (the paper's appendix
-  table; the rewards learned from those embodiments' train split only).
+  table; the rewards learned from those embodiments' train split only);
+* ``nearmiss_test``: the held-out embodiment's episodes of ``mqme-sweep-nearmiss-v0``, where the
+  expert is held short of the goal (0-2 blocks in, more across the band's edge): frames that look
+  almost like successes.
 
 Only the artefact is run (``load_reward``), never a method's code. A cell whose ``stress.json``
 names the artefact's sha256 is skipped. ``--commit`` commits each new file on its own.
@@ -34,6 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from reward_grid import ROOT, commit
 
 FORMAT: Final = "mqme-stress/1"
+NEAR_MISS: Final = "mqme-sweep-nearmiss-v0"
 
 
 def stress(artefact: Path, held_out: str) -> dict[str, Any]:
@@ -44,6 +48,7 @@ def stress(artefact: Path, held_out: str) -> dict[str, Any]:
     }
     for emb in training_embodiments(held_out):
         sets[f"test_{emb}"] = reward_metrics(reward, test_demos(emb, progress=False))
+    sets["nearmiss_test"] = reward_metrics(reward, test_demos(held_out, dataset=NEAR_MISS, progress=False))
     return {"format": FORMAT, "artefact_sha256": reward.sha256, "metrics": {k: asdict(v) for k, v in sets.items()}}
 
 
@@ -64,8 +69,10 @@ def main() -> int:
         cell, artefact = record_path.parent, record_path.parent / "reward.onnx"
         out = cell / "stress.json"
         record = read_result(record_path)
-        if out.is_file() and json.loads(out.read_text()).get("artefact_sha256") == record.reward.artefact_sha256:
-            continue
+        if out.is_file():
+            old = json.loads(out.read_text())
+            if old.get("artefact_sha256") == record.reward.artefact_sha256 and "nearmiss_test" in old["metrics"]:
+                continue
         doc = stress(artefact, record.embodiment)
         write_json(out, doc)
         taus = {k: round(v["kendall_tau"], 3) for k, v in doc["metrics"].items()}

@@ -158,3 +158,40 @@ def test_the_markdown_cards_in_datasets_match_the_shipped_cards(dataset_id):
     assert path.read_text() == get_card(dataset_id).to_markdown(), (
         f"regenerate {path.name} with `mqme-bench dataset card`"
     )
+
+
+NEAR = DatasetCard(
+    id="tiny-nearmiss-v0",
+    description="near misses of two embodiments: for tests",
+    embodiments=("longstick", "mediumstick"),
+    per_level={"train": {}, "test": {0: 1, 1: 1, 2: 1}},
+    noise_levels=(0.0,),
+    seed=30000000,
+    generator="near_miss",
+)
+
+
+def test_a_near_miss_set_holds_blocks_across_the_goals_edge_and_builds_the_same_twice(tmp_path, monkeypatch):
+    from mqme_bench.data import build as build_module
+    from mqme_bench.envs.geometry import blocks_across_goal_edge, blocks_in_goal
+
+    monkeypatch.setattr(build_module, "CHUNK", 4)  # candidates per round: a few suffice here
+
+    folder = build(NEAR, root=tmp_path, check=False, progress=False, workers=1)
+    card = DatasetCard(**{**NEAR.__dict__, "manifest": manifest_of(folder, NEAR)})
+    again = build(NEAR, root=tmp_path / "again", check=False, progress=False, workers=2)
+    assert manifest_of(again, NEAR) == card.manifest
+    test = load(card, split="test", root=tmp_path)
+    assert sorted(e.final_blocks for e in test.where(["longstick"])) == [0, 1, 2]
+    for e in test:
+        shapes = ("square",) * 3
+        assert blocks_in_goal(e.states, shapes).max() == e.final_blocks  # never more in than allowed
+        assert blocks_across_goal_edge(e.states[-1], shapes)[0] >= 1
+        assert e.policy.startswith("expert-held-short")
+    assert len(load(card, split="train", root=tmp_path)) == 0
+
+
+def test_the_shipped_near_miss_card_is_a_test_only_stress_set():
+    card = get_card("mqme-sweep-nearmiss-v0")
+    assert card.generator == "near_miss" and card.per_level["train"] == {}
+    assert card.per_level["test"] == {0: 40, 1: 40, 2: 40}

@@ -1,14 +1,23 @@
-"""Deterministic dataset generation: scripted experts degraded by epsilon-random actions.
+"""Deterministic dataset generation: scripted experts degraded by epsilon-random actions, or held short of the goal.
 
 For each embodiment, episode k resets with seed ``card.seed + 1_000_000 * e + k`` and plays the
 expert, replacing each action by a uniform random one with probability ``eps`` (the card's noise
 levels, cycled episode by episode; the coin flips come from a generator seeded with the same
 episode seed). An episode is kept while its final blocks-in-goal level still needs episodes,
 train before test; identical episodes are never kept twice. The same card gives the same bytes.
+
+Generator ``"near_miss"`` (the near-miss stress set): episode k may end with at most
+``k mod 3`` blocks in the goal. Before every step that has a block near the goal band, the step
+is tried on a copy of the world; if it would put more blocks in than allowed, the robot backs
+off instead (full reverse, then standing still, whichever keeps the count). The expert thus
+pushes the other blocks up to the band's edge and no further. An episode is kept only if it ends
+with exactly its allowed count and at least one block across the band's lower edge (its box
+partly in the band, not inside): frames that look almost like successes.
 """
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import os
 import shutil
@@ -25,6 +34,7 @@ from tqdm import tqdm
 import mqme_bench
 from mqme_bench.data.cards import CARDS_DIR, SPLITS, DatasetCard, get_card, resolve_card
 from mqme_bench.data.dataset import DatasetError, Episode, data_root, manifest_of, write_split
+from mqme_bench.envs import geometry as g
 from mqme_bench.envs.embodiments import get_embodiment
 from mqme_bench.experts import make_expert
 
@@ -55,6 +65,68 @@ def play_episode(embodiment: str, seed: int, noise: float, env_kwargs: dict | No
     return np.array(states), np.array(actions, np.float32), np.array(rewards, np.float64), int(info["blocks_in_goal"])
 
 
+NEAR_BAND: float = 0.3
+"""A step is tried on a copy of the world once a block's box reaches this close below the goal band."""
+COAST_STEPS: int = 4
+"""Steps of standing still after a tried step during which no further block may drift in."""
+
+
+def _stays_out(world, action: np.ndarray, shapes: tuple[str, ...], allowed: int) -> bool:
+    """Whether ``action``, then ``COAST_STEPS`` of standing still, keeps at most ``allowed`` blocks in the goal."""
+    probe = copy.deepcopy(world)
+    still = np.zeros_like(action, dtype=np.float64)
+    for step in range(COAST_STEPS + 1):
+        probe.step(action.astype(np.float64) if step == 0 else still)
+        if g.blocks_in_goal(probe.state(), shapes)[0] > allowed:
+            return False
+    return True
+
+
+def play_near_miss(embodiment: str, seed: int, noise: float, env_kwargs: dict | None, allowed: int) -> tuple:
+    """One episode of the expert held short of the goal: at most ``allowed`` blocks ever in (see the module doc).
+
+    Returns (states, actions, rewards, final blocks, whether it ends with a block across the edge).
+    """
+    env = _env(embodiment, tuple(sorted((env_kwargs or {}).items())))
+    expert = make_expert(embodiment)
+    expert.reset()
+    rng = np.random.default_rng([seed, 1])
+    _, info = env.reset(seed=seed)
+    world, shapes = env.unwrapped._world, env.unwrapped.style.debris_shapes
+    dim = env.action_space.shape[0]
+    states, actions, rewards = [info["world_state"]], [], []
+    truncated = terminated = False
+    while not (truncated or terminated):
+        if rng.random() < noise:
+            action = rng.uniform(-1.0, 1.0, dim).astype(np.float32)
+        else:
+            action = np.asarray(expert.act(info["world_state"]), np.float32)
+        if g.debris_boxes(info["world_state"], shapes)[0, :, 3].max() > g.GOAL_BOTTOM - NEAR_BAND:
+            back_off = np.zeros(dim, np.float32)
+            back_off[0] = -1.0
+            if dim > 2:
+                back_off[2:] = action[2:]  # the gripper keeps its grip
+            for candidate in (action, back_off):
+                if _stays_out(world, candidate, shapes, allowed):
+                    action = candidate
+                    break
+            else:
+                action = back_off
+        _, reward, terminated, truncated, info = env.step(action)
+        states.append(info["world_state"])
+        actions.append(action)
+        rewards.append(reward)
+    final = info["world_state"]
+    across = int(g.blocks_across_goal_edge(final, shapes)[0]) > 0
+    return (
+        np.array(states),
+        np.array(actions, np.float32),
+        np.array(rewards, np.float64),
+        int(info["blocks_in_goal"]),
+        across,
+    )
+
+
 _ENVS: dict[tuple, gym.Env] = {}
 
 
@@ -65,8 +137,12 @@ def _env(embodiment: str, kwargs: tuple) -> gym.Env:
     return _ENVS[key]
 
 
-def _play(job: tuple[str, int, float, dict]) -> tuple:
-    return play_episode(*job)
+def _play(job: tuple[str, int, float, dict, str, int]) -> tuple:
+    """One candidate episode of a card's generator: (states, actions, rewards, final blocks, acceptable)."""
+    embodiment, seed, noise, env_kwargs, generator, k = job
+    if generator == "near_miss":
+        return play_near_miss(embodiment, seed, noise, env_kwargs, allowed=k % 3)
+    return (*play_episode(embodiment, seed, noise, env_kwargs), True)
 
 
 def generate_embodiment(
@@ -92,19 +168,23 @@ def generate_embodiment(
                 card.seed + SEED_STRIDE * index + c,
                 card.noise_levels[c % len(card.noise_levels)],
                 card.env_kwargs,
+                card.generator,
+                c,
             )
             for c in range(k, k + CHUNK)
         ]
         k += CHUNK
         results = pool.map(_play, jobs) if pool is not None else [_play(j) for j in jobs]
-        for (_, seed, noise, _), (states, actions, rewards, blocks) in zip(jobs, results):
-            split = next((s for s in SPLITS if need[s].get(blocks, 0) > 0), None)
+        for (_, seed, noise, *_), (states, actions, rewards, blocks, acceptable) in zip(jobs, results):
+            split = next((s for s in SPLITS if need[s].get(blocks, 0) > 0), None) if acceptable else None
             digest = hashlib.sha256(states.tobytes()).digest()
             if split is None or digest in seen:
                 continue
             seen.add(digest)
             need[split][blocks] -= 1
             policy = "expert" if noise == 0 else "expert+eps"
+            if card.generator == "near_miss":
+                policy = "expert-held-short" if noise == 0 else "expert-held-short+eps"
             kept[split].append(
                 Episode(
                     card.id, embodiment, split, len(kept[split]), states, actions, rewards, blocks, noise, seed, policy

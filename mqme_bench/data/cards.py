@@ -19,6 +19,7 @@ from mqme_bench.envs.render import RENDERER_VERSION
 CARDS_DIR = Path(__file__).parent / "cards"
 SPLITS = ("train", "test")
 ID_PATTERN = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*-v\d+$")
+GENERATORS = ("noisy_expert", "near_miss")
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,8 @@ class DatasetCard:
         env_kwargs: keyword arguments of ``gymnasium.make`` for every episode.
         renderer_version: the renderer the frames are drawn with.
         manifest: relative file path -> sha256 of the built files.
+        generator: ``"noisy_expert"`` (epsilon-random actions) or ``"near_miss"`` (the expert
+            held short of the goal; ``mqme_bench.data.build``).
     """
 
     id: str
@@ -48,8 +51,11 @@ class DatasetCard:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     renderer_version: int = RENDERER_VERSION
     manifest: dict[str, str] = field(default_factory=dict)
+    generator: str = "noisy_expert"
 
     def __post_init__(self) -> None:
+        if self.generator not in GENERATORS:
+            raise ValueError(f"card {self.id}: unknown generator {self.generator!r}; choose from {list(GENERATORS)}")
         if not ID_PATTERN.match(self.id):
             raise ValueError(f"dataset id {self.id!r} must look like 'name-v0'")
         unknown = [e for e in self.embodiments if e not in EMBODIMENTS]
@@ -58,8 +64,10 @@ class DatasetCard:
         if set(self.per_level) != set(SPLITS):
             raise ValueError(f"card {self.id}: per_level must give exactly the splits {list(SPLITS)}")
         for split, levels in self.per_level.items():
-            if not levels or any(level not in (0, 1, 2, 3) or n < 0 for level, n in levels.items()):
+            if any(level not in (0, 1, 2, 3) or n < 0 for level, n in levels.items()):
                 raise ValueError(f"card {self.id}: split {split} needs levels in 0..3 with counts >= 0")
+        if not any(self.per_level.values()):
+            raise ValueError(f"card {self.id}: per_level holds no episodes")
         if not self.noise_levels or any(not 0.0 <= e <= 1.0 for e in self.noise_levels):
             raise ValueError(f"card {self.id}: noise levels must lie in [0, 1]")
 
@@ -90,6 +98,7 @@ class DatasetCard:
             f"* name `{self.name}`, version {self.version}; renderer version {self.renderer_version}",
             f"* embodiments: {', '.join(self.embodiments)}",
             f"* environment: `MQME-Sweep-<Embodiment>-v0` with `{self.env_kwargs or 'default'}` arguments",
+            f"* generator: `{self.generator}`",
             f"* action noise (epsilon, cycled episode by episode): {', '.join(str(e) for e in self.noise_levels)}",
             f"* seeds: episode k of embodiment number e resets with `{self.seed} + 1000000 * e + k`",
             f"* build: `mqme-bench dataset build {self.id}`; check: `mqme-bench dataset verify {self.id}`",

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from mqme_bench.data.cards import SPLITS, DatasetCard, resolve_card
 from mqme_bench.envs.embodiments import get_embodiment
+from mqme_bench.envs.geometry import STATE_DIM
 from mqme_bench.envs.render import SceneStyle, get_renderer
 
 DATA_DIR_ENV = "MQME_DATA_DIR"
@@ -181,6 +182,12 @@ def write_split(folder: Path, episodes: Sequence[Episode]) -> None:
     meta = np.array(
         [(e.episode_id, e.length, e.final_blocks, e.noise, e.seed, e.policy) for e in episodes], dtype=EPISODE_DTYPE
     )
+    if not episodes:  # a split a card leaves empty (e.g. a test-only stress set)
+        _atomic_save(folder / "states.npy", np.empty((0, STATE_DIM)))
+        _atomic_save(folder / "actions.npy", np.empty((0, 0), np.float32))
+        _atomic_save(folder / "rewards.npy", np.empty(0))
+        _atomic_save(folder / "episodes.npy", meta)
+        return
     _atomic_save(folder / "states.npy", np.concatenate([e.states for e in episodes]))
     _atomic_save(folder / "actions.npy", np.concatenate([e.actions for e in episodes]))
     _atomic_save(folder / "rewards.npy", np.concatenate([e.rewards for e in episodes]))

@@ -179,26 +179,59 @@ _TABLES: dict[tuple[str, ...], tuple] = {}
 
 
 @numba.njit(cache=True, nogil=True)
+def _box(x, y, a, verts, first, last, bevel, radius):  # pragma: no cover - compiled
+    """Axis-aligned box (lo_x, hi_x, lo_y, hi_y) of one debris at pose (x, y, a)."""
+    if radius > 0.0:  # circle: its centre plus or minus its radius
+        return x - radius, x + radius, y - radius, y + radius
+    c, s = math.cos(a), math.sin(a)
+    lo_x, hi_x, lo_y, hi_y = 1e30, -1e30, 1e30, -1e30
+    for v in range(first, last):
+        wx = x + c * verts[v, 0] - s * verts[v, 1]
+        wy = y + s * verts[v, 0] + c * verts[v, 1]
+        lo_x, hi_x, lo_y, hi_y = min(lo_x, wx), max(hi_x, wx), min(lo_y, wy), max(hi_y, wy)
+    return lo_x - bevel, hi_x + bevel, lo_y - bevel, hi_y + bevel
+
+
+@numba.njit(cache=True, nogil=True)
 def _count_in_goal(states, verts, ranges, pads, out):  # pragma: no cover - compiled
     for n in range(states.shape[0]):
         count = 0
         for i in range(ranges.shape[0]):
             x, y, a = states[n, 3 + 3 * i], states[n, 4 + 3 * i], states[n, 5 + 3 * i]
-            if pads[i, 1] > 0.0:  # circle: its centre plus or minus its radius
-                r = pads[i, 1]
-                lo_x, hi_x, lo_y, hi_y = x - r, x + r, y - r, y + r
-            else:
-                c, s = math.cos(a), math.sin(a)
-                lo_x, hi_x, lo_y, hi_y = 1e30, -1e30, 1e30, -1e30
-                for v in range(ranges[i, 0], ranges[i, 1]):
-                    wx = x + c * verts[v, 0] - s * verts[v, 1]
-                    wy = y + s * verts[v, 0] + c * verts[v, 1]
-                    lo_x, hi_x, lo_y, hi_y = min(lo_x, wx), max(hi_x, wx), min(lo_y, wy), max(hi_y, wy)
-                b = pads[i, 0]
-                lo_x, hi_x, lo_y, hi_y = lo_x - b, hi_x + b, lo_y - b, hi_y + b
+            lo_x, hi_x, lo_y, hi_y = _box(x, y, a, verts, ranges[i, 0], ranges[i, 1], pads[i, 0], pads[i, 1])
             if lo_x >= GOAL_LEFT and lo_y >= GOAL_BOTTOM and hi_x <= GOAL_RIGHT and hi_y <= GOAL_TOP:
                 count += 1
         out[n] = count
+
+
+@numba.njit(cache=True, nogil=True)
+def _boxes(states, verts, ranges, pads, out):  # pragma: no cover - compiled
+    for n in range(states.shape[0]):
+        for i in range(ranges.shape[0]):
+            x, y, a = states[n, 3 + 3 * i], states[n, 4 + 3 * i], states[n, 5 + 3 * i]
+            box = _box(x, y, a, verts, ranges[i, 0], ranges[i, 1], pads[i, 0], pads[i, 1])
+            for k in range(4):
+                out[n, i, k] = box[k]
+
+
+def debris_boxes(states: NDArray[np.floating], shapes: tuple[str, ...]) -> NDArray[np.float64]:
+    """``(N, NUM_DEBRIS, 4)`` axis-aligned boxes ``(lo_x, hi_x, lo_y, hi_y)`` of the debris, per world state.
+
+    The boxes ``blocks_in_goal`` tests (polygon bevels included).
+    """
+    arr = np.ascontiguousarray(states, dtype=np.float64).reshape(-1, STATE_DIM)
+    if shapes not in _TABLES:
+        _TABLES[shapes] = _debris_tables(shapes)
+    out = np.empty((arr.shape[0], NUM_DEBRIS, 4))
+    _boxes(arr, *_TABLES[shapes], out)
+    return out
+
+
+def blocks_across_goal_edge(states: NDArray[np.floating], shapes: tuple[str, ...]) -> NDArray[np.int64]:
+    """``(N,)`` number of debris whose box crosses the goal's lower edge: partly in the band, not counted in."""
+    boxes = debris_boxes(states, shapes)
+    lo_y, hi_y = boxes[..., 2], boxes[..., 3]
+    return ((lo_y < GOAL_BOTTOM) & (hi_y > GOAL_BOTTOM)).sum(axis=1).astype(np.int64)
 
 
 def blocks_in_goal(states: NDArray[np.floating], shapes: tuple[str, ...]) -> NDArray[np.int64]:
