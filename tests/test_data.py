@@ -152,7 +152,7 @@ def test_the_shipped_mixed_dataset_reproduces_its_manifest(tmp_path):
             assert sha256_file(tmp_path / "gripper" / split / name) == card.manifest[f"gripper/{split}/{name}"]
 
 
-@pytest.mark.parametrize("dataset_id", ["mqme-sweep-v0", "mqme-sweep-expert-v0"])
+@pytest.mark.parametrize("dataset_id", ["mqme-sweep-v0", "mqme-sweep-expert-v0", "mqme-sweep-nearmiss-v0"])
 def test_the_markdown_cards_in_datasets_match_the_shipped_cards(dataset_id):
     path = Path(__file__).parents[1] / "datasets" / f"{dataset_id}.md"
     assert path.read_text() == get_card(dataset_id).to_markdown(), (
