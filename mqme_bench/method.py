@@ -233,22 +233,20 @@ def run_method(
     out = run_dir(run, name, config)
     device = _seed_everything(run)
     provenance = {"method_file": results.method_file_info(file), "method_args": method_args(args)}
-    tracking = protocol.Tracking(run.wandb_project_name, run.wandb_entity) if run.track else None
+    sac = {
+        "config": config,
+        "out_dir": out,
+        "embodiment": run.embodiment,
+        "seed": run.seed,
+        "device": device,
+        "overwrite": run.overwrite,
+        "progress": run.progress,
+        "capture_video": run.capture_video,
+        "tracking": protocol.Tracking(run.wandb_project_name, run.wandb_entity) if run.track else None,
+        **provenance,
+    }
     if learn_reward is None:
-        return protocol.run(
-            name,
-            None,
-            config=config,
-            out_dir=out,
-            embodiment=run.embodiment,
-            seed=run.seed,
-            device=device,
-            overwrite=run.overwrite,
-            progress=run.progress,
-            capture_video=run.capture_video,
-            tracking=tracking,
-            **provenance,
-        )
+        return protocol.run(name, None, **sac)
     record_path = out / REWARD_RESULT_FILE
     learned_before = _finished(record_path) and (out / ARTEFACT_FILE).is_file()
     if stage == "reward" or (stage == "all" and (run.overwrite or not learned_before)):
@@ -261,23 +259,8 @@ def run_method(
     reward = load_reward(out / ARTEFACT_FILE, threads=run.torch_threads)
     if reward.sha256 != record.reward.artefact_sha256:
         raise ArtefactError(f"{out / ARTEFACT_FILE} is not the artefact {REWARD_RESULT_FILE} describes (sha256)")
-    return protocol.run(
-        name,
-        reward,
-        config=config,
-        out_dir=out,
-        embodiment=run.embodiment,
-        seed=run.seed,
-        reward_info=record.reward,
-        datasets=[d for d in record.datasets if d.role != "test_demos"],
-        labels=record.labels,
-        device=device,
-        overwrite=run.overwrite,
-        progress=run.progress,
-        capture_video=run.capture_video,
-        tracking=tracking,
-        **provenance,
-    )
+    learned = [d for d in record.datasets if d.role != "test_demos"]
+    return protocol.run(name, reward, reward_info=record.reward, datasets=learned, labels=record.labels, **sac)
 
 
 def _finished(path: Path) -> bool:
