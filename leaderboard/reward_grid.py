@@ -101,8 +101,8 @@ def main() -> int:
         if finished(out):
             return f"{method} seed {seed}: already done"
         started = time.perf_counter()
-        done = subprocess.run(command(method, seed, args.embodiment, args.config, out), cwd=ROOT, env=env,
-                              capture_output=True, text=True)  # fmt: skip
+        argv = [sys.executable, *command(method, seed, args.embodiment, args.config, out)[1:]]  # this interpreter
+        done = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True)
         if done.returncode != 0:
             return f"{method} seed {seed}: FAILED\n{done.stderr[-2000:]}"
         if args.commit:
