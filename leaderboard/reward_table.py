@@ -11,6 +11,7 @@ present) and prints two tables for one held-out embodiment and config:
    (recoloured test demos, near misses, each training embodiment's test demos).
 
     python leaderboard/reward_table.py --embodiment mediumstick --config quick
+    python leaderboard/reward_table.py --readme README.md      # replace the table between its markers
 """
 
 from __future__ import annotations
@@ -154,8 +155,19 @@ def main() -> int:
     parser.add_argument("--root", type=Path, default=ROOT / "leaderboard" / "results")
     parser.add_argument("--embodiment", default="mediumstick")
     parser.add_argument("--config", default="quick")
+    parser.add_argument("--readme", type=Path, help="write the tables between the reward-table markers of this file")
     args = parser.parse_args()
-    print(table(args.root, args.embodiment, args.config), end="")
+    text = table(args.root, args.embodiment, args.config)
+    if args.readme is None:
+        print(text, end="")
+        return 0
+    start, end = "<!-- reward-table:start -->\n", "<!-- reward-table:end -->"
+    doc = args.readme.read_text()
+    if start not in doc or end not in doc:
+        parser.error(f"{args.readme} has no {start.strip()} ... {end} markers")
+    head, rest = doc.split(start, 1)
+    args.readme.write_text(head + start + text + rest[rest.index(end) :])
+    print(f"wrote the reward-quality tables into {args.readme}")
     return 0
 
 

@@ -64,8 +64,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--root", type=Path, default=ROOT / "leaderboard" / "results")
     parser.add_argument("--commit", action="store_true")
+    parser.add_argument("--methods", default=None, help="comma-separated: only these methods' cells")
     args = parser.parse_args()
+    chosen = None if args.methods is None else set(args.methods.split(","))
     for record_path in sorted(args.root.glob("*/*/*/seed*/reward.json")):
+        if chosen is not None and record_path.parents[3].name not in chosen:
+            continue
         cell, artefact = record_path.parent, record_path.parent / "reward.onnx"
         out = cell / "stress.json"
         record = read_result(record_path)
