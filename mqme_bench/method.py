@@ -84,7 +84,7 @@ class RunArgs:
     seed: int = 0
     """run seed in [0, 1000): reward learning, network init, exploration, replay sampling, training layouts"""
     config: Literal["quick", "paper"] = "quick"
-    """`quick`: CPU-sized (reward learning 2-4 min per seed, measured on a 2-core CPU; SAC 50k steps about 16 min); `paper`: ResNet18 at 112 px and the paper's SAC, a GPU job"""  # noqa: E501
+    """`quick`: CPU-sized (reward learning 2-4.5 min per seed, measured on a 2-core CPU; SAC 50k steps about 16 min); `paper`: ResNet18 at 112 px and the paper's SAC, a GPU job"""  # noqa: E501
     embodiment: EmbodimentName = "mediumstick"
     """the held-out embodiment: rewards learn from the other three, the policy trains on this one"""
     device: str = "auto"
