@@ -3,8 +3,8 @@
 One panel per demo: the ground truth (fraction of blocks in the goal) and every method's and
 null row's reward of seed 0, each min-max scaled over the two demos together so that shapes
 compare (a reward's scale is its own). Under each panel, the demo's frames at the steps where
-the scaled rewards disagree most (largest spread across rewards). Rewards are computed by the
-artefacts only (``load_reward``).
+the learned rewards disagree most (largest spread of their scaled values; null rows excluded).
+Rewards are computed by the artefacts only (``load_reward``).
 
     python leaderboard/reward_curves.py --out docs/reward_curves.png
 """
@@ -22,7 +22,7 @@ from mqme_bench.metrics import predict_rewards
 from mqme_bench.rewards import load_reward
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from reward_grid import METHODS, ROOT
+from reward_grid import LEARNED, METHODS, ROOT
 
 
 def pick_demos(demos):
@@ -62,23 +62,24 @@ def main() -> int:
         steps = np.arange(1, episode.length + 1)
         ax.plot(steps, episode.rewards, color="black", lw=3, label="ground truth")
         for k, (name, scaled) in enumerate(curves.items()):
-            null = name in ("pixel_distance", "nearest_goal", "untrained_distance", "untrained_scalar")
-            ax.plot(steps, scaled[col], color=cmap(k), lw=1.4, ls="--" if null else "-",
-                    label=f"{name} (null)" if null else name)  # fmt: skip
+            null = name not in LEARNED
+            ax.plot(steps, scaled[col], color=cmap(k), lw=0.9 if null else 1.5, ls="--" if null else "-",
+                    alpha=0.6 if null else 1.0, label=f"{name} (null)" if null else name)  # fmt: skip
         ax.set_title(f"MediumStick test episode {episode.episode_id}: {title}")
         ax.set_xlabel("step")
         ax.set_ylabel("reward, min-max scaled per method")
         ax.set_ylim(-0.05, 1.05)
         if col == 1:
             ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8)
-        spread = np.std([c[col] for c in curves.values()], axis=0) if curves else np.zeros(episode.length)
+        learned = [c[col] for name, c in curves.items() if name in LEARNED]
+        spread = np.std(learned, axis=0) if learned else np.zeros(episode.length)
         picks = np.sort(np.argsort(spread)[-args.strip :])
         frames = episode.frames(96)[picks + 1]  # the post-step frame of each step
         strip = fig.add_subplot(grid[1, col])
         strip.imshow(np.concatenate(list(frames), axis=1))
         strip.set_xticks([96 * i + 48 for i in range(len(picks))], [f"step {p + 1}" for p in picks])
         strip.set_yticks([])
-        strip.set_title("where the rewards disagree most", fontsize=9)
+        strip.set_title("where the learned rewards disagree most", fontsize=9)
         for p in picks:
             ax.axvline(p + 1, color="grey", lw=0.5, alpha=0.6)
     args.out.parent.mkdir(parents=True, exist_ok=True)
