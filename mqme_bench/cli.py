@@ -41,6 +41,7 @@ def render_rollout(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix.lower() not in (".mp4", ".gif"):
         raise SystemExit(f"--out must end in .mp4 or .gif, got {out.name!r}")
+    _check_output(out)
     env = gym.make(args.env_id, render_size=args.size, layout=args.layout, view=args.view)
     policy = make_policy(args.policy, env.unwrapped.embodiment.name, args.seed)
     _, info = env.reset(seed=args.seed)
@@ -72,6 +73,36 @@ def render_rollout(args: argparse.Namespace) -> int:
         f"{info['blocks_in_goal']}/3; video: {out}"
     )
     return 0
+
+
+def _check_output(out: Path) -> None:
+    """Fail before any work if ``out`` cannot be written (a folder, an unwritable place, a name too long)."""
+    if out.is_dir():
+        raise SystemExit(f"--out {out} is a folder; give a file name such as {out / 'rollout.gif'}")
+    folder = out.parent if str(out.parent) else Path(".")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=f".{out.stem[:50]}.", suffix=out.suffix):
+            pass
+        os.stat(folder)
+        if len(out.name.encode()) > os.pathconf(folder, "PC_NAME_MAX"):
+            raise OSError(f"file name longer than {os.pathconf(folder, 'PC_NAME_MAX')} bytes")
+    except OSError as err:
+        raise SystemExit(f"--out {out} cannot be written: {err.strerror or err}") from err
+
+
+def _non_negative(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
 
 
 def list_envs(_: argparse.Namespace) -> int:
@@ -187,15 +218,15 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument(
         "--policy", choices=POLICIES, default="expert", help="scripted expert, random, or full speed ahead"
     )
-    render.add_argument("--seed", type=int, default=0)
+    render.add_argument("--seed", type=_non_negative, default=0)
     render.add_argument("--size", type=int, default=384, help="frame size in pixels")
     render.add_argument("--layout", choices=LAYOUTS, default="random")
     render.add_argument("--view", choices=("allo", "ego"), default="allo")
     render.set_defaults(func=render_rollout)
 
     experts = sub.add_parser("experts", help="success rates of the scripted experts on the default layouts")
-    experts.add_argument("--episodes", type=int, default=200)
-    experts.add_argument("--seed", type=int, default=0)
+    experts.add_argument("--episodes", type=_positive, default=200)
+    experts.add_argument("--seed", type=_non_negative, default=0)
     experts.set_defaults(func=_experts)
 
     dataset = sub.add_parser("dataset", help="build, verify, describe or export a versioned dataset")

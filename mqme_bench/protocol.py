@@ -163,6 +163,11 @@ class ProtocolConfig:
                 raise ValueError(f"{name} must be an int >= 1, got {value!r}")
         if not isinstance(self.learning_starts, int) or self.learning_starts < 0:
             raise ValueError(f"learning_starts must be an int >= 0, got {self.learning_starts!r}")
+        if self.learning_starts >= self.total_steps:
+            raise ValueError(
+                f"learning_starts ({self.learning_starts}) must be below total_steps ({self.total_steps}): "
+                "SAC would never make a gradient update"
+            )
         if not self.hidden_sizes or any(not isinstance(h, int) or h < 1 for h in self.hidden_sizes):
             raise ValueError(f"hidden_sizes must be a non-empty tuple of ints >= 1, got {self.hidden_sizes!r}")
         for name, lo, hi in (("learning_rate", 0, 1), ("tau", 0, 1), ("gamma", 0, 1), ("init_temperature", 0, 1e6)):

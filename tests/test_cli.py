@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import imageio.v3 as iio
+import pytest
 
 
 def _cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
@@ -64,3 +65,30 @@ def test_the_readme_rollout_shows_the_expert_sweeping_all_three_blocks(tmp_path)
     out = _cli("render", "MQME-Sweep-MediumStick-v0", "--out", str(tmp_path / "rollout.gif"), "--size", "64")
     assert out.returncode == 0, out.stderr
     assert "blocks in goal at the end: 3/3" in out.stdout
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["experts", "--episodes", "0"], "must be >= 1, got 0"),
+        (["experts", "--episodes", "-3"], "must be >= 1, got -3"),
+        (["render", "MQME-Sweep-LongStick-v0", "--seed", "-1"], "must be >= 0, got -1"),
+    ],
+)
+def test_bad_counts_and_seeds_get_one_line_errors(argv, message, capsys):
+    from mqme_bench.cli import main
+
+    with pytest.raises(SystemExit):
+        main(argv)
+    assert message in capsys.readouterr().err
+
+
+def test_an_unwritable_output_fails_before_the_rollout(tmp_path):
+    from mqme_bench.cli import main
+
+    folder = tmp_path / "looks-like.gif"
+    folder.mkdir()
+    with pytest.raises(SystemExit, match="is a folder"):
+        main(["render", "MQME-Sweep-LongStick-v0", "--out", str(folder)])
+    with pytest.raises(SystemExit, match="cannot be written"):
+        main(["render", "MQME-Sweep-LongStick-v0", "--out", str(tmp_path / ("x" * 300 + ".gif"))])

@@ -87,6 +87,7 @@ def test_overriding_a_config_renames_it():
         ({"total_steps": 250}, r"total_steps \(250\) must be a multiple of eval_every \(100\)"),
         ({"checkpoint_every": 150}, "checkpoint_every .* must be a multiple of eval_every"),
         ({"n_envs": 3}, r"eval_every \(100\) must be a multiple of n_envs \(3\)"),
+        ({"learning_starts": 200}, r"learning_starts \(200\) must be below total_steps \(200\): SAC would never"),
         ({"batch_size": 300}, r"batch_size \(300\) exceeds total_steps \(200\): the replay buffer never holds"),
         ({"batch_size": 300, "buffer_size": 100}, r"batch_size \(300\) exceeds buffer_size \(100\)"),
         ({"name": "my config"}, "config name 'my config'"),
