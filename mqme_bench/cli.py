@@ -77,14 +77,13 @@ def render_rollout(args: argparse.Namespace) -> int:
 
 def _check_output(out: Path) -> None:
     """Fail before any work if ``out`` cannot be written (a folder, an unwritable place, a name too long)."""
-    if out.is_dir():
-        raise SystemExit(f"--out {out} is a folder; give a file name such as {out / 'rollout.gif'}")
     folder = out.parent if str(out.parent) else Path(".")
     try:
+        if out.is_dir():
+            raise SystemExit(f"--out {out} is a folder; give a file name such as {out / 'rollout.gif'}")
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=folder, prefix=f".{out.stem[:50]}.", suffix=out.suffix):
             pass
-        os.stat(folder)
         if len(out.name.encode()) > os.pathconf(folder, "PC_NAME_MAX"):
             raise OSError(f"file name longer than {os.pathconf(folder, 'PC_NAME_MAX')} bytes")
     except OSError as err:
