@@ -494,7 +494,8 @@ def validate(data: Any, source: str = "result") -> None:
             c.check(_is_json_data(v) and not isinstance(v, Mapping), f"config.{k}", "a JSON scalar or list", v)
     emb = get("embodiment")
     c.check(isinstance(emb, str) and emb in EMBODIMENTS, "embodiment", f"one of {sorted(EMBODIMENTS)}", emb)
-    c.check(_is_int(get("seed")) and get("seed") >= 0, "seed", "an int >= 0", get("seed"))
+    seed = get("seed")
+    c.check(_is_int(seed) and 0 <= seed <= MAX_SEED_VALUE, "seed", f"an int in [0, {MAX_SEED_VALUE}]", seed)
     _check_reward(c, get("reward"))
     roles = _check_datasets(c, get("datasets"))
     _check_labels(c, get("labels"))
@@ -531,18 +532,83 @@ def validate(data: Any, source: str = "result") -> None:
 # ---- reading and writing ---------------------------------------------------------------------
 
 
+MAX_RESULT_BYTES: Final = 16 * 2**20
+"""Largest results file read (a paper-config curve is a few kB)."""
+MAX_DEPTH: Final = 32
+"""Deepest nesting of JSON objects and lists accepted."""
+MAX_SEED_VALUE: Final = 2**63 - 1
+
+
 def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not valid JSON")
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    keys = [k for k, _ in pairs]
+    duplicated = sorted({k for k in keys if keys.count(k) > 1})
+    if duplicated:
+        raise ValueError(f"duplicate key(s) {duplicated}")
+    return dict(pairs)
+
+
+def _depth(text: str) -> int:
+    """The deepest nesting of brackets outside strings (checked before parsing, so no recursion overflows)."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    return deepest
+
+
+def parse_json(path: Path, max_bytes: int = MAX_RESULT_BYTES) -> Any:
+    """A JSON file as data: a regular file under ``max_bytes``, strict JSON, no duplicate keys, bounded depth.
+
+    ``ResultsError`` naming the path and the problem otherwise (never blocks on a FIFO or reads
+    a device: only regular files are opened).
+    """
+    try:
+        info = path.stat()
+    except OSError as err:
+        raise ResultsError(f"{path}: cannot be read ({err.strerror})") from err
+    import stat
+
+    if not stat.S_ISREG(info.st_mode):
+        raise ResultsError(f"{path}: not a regular file")
+    if info.st_size > max_bytes:
+        raise ResultsError(f"{path}: {info.st_size} bytes is more than a results file may hold ({max_bytes})")
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(max_bytes + 1)
+        text = raw.decode("utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise ResultsError(f"{path}: cannot be read as UTF-8 text ({err})") from err
+    if len(raw) > max_bytes:
+        raise ResultsError(f"{path}: more than {max_bytes} bytes")
+    if _depth(text) > MAX_DEPTH:
+        raise ResultsError(f"{path}: nested deeper than {MAX_DEPTH} levels")
+    try:
+        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique_keys)
+    except ValueError as err:
+        raise ResultsError(f"{path} is not valid JSON: {err}") from err
 
 
 def read_result(path: str | os.PathLike) -> Result:
     """Read and validate a results file; ``ResultsError`` (with the path) if it is not valid."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(), parse_constant=_reject_constant)
-    except ValueError as err:
-        raise ResultsError(f"{path} is not valid JSON: {err}") from err
-    return Result.from_dict(data, str(path))
+    return Result.from_dict(parse_json(path), str(path))
 
 
 def write_result(result: Result, path: str | os.PathLike, overwrite: bool = False) -> Path:
@@ -563,11 +629,18 @@ def write_result(result: Result, path: str | os.PathLike, overwrite: bool = Fals
             f.write(json.dumps(data, indent=2, allow_nan=False) + "\n")
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; results are for colleagues to read
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def check_writable(path: str | os.PathLike) -> None:

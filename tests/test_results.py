@@ -157,8 +157,9 @@ def _set(path: str, value):
         (_set("colour", "red"), r"unknown key\(s\) \['colour'\]"),
         (_set("status", "done"), r"status: must be one of \['running', 'finished'\]"),
         (_set("embodiment", "MediumStick"), "embodiment: must be one of"),
-        (_set("seed", -1), "seed: must be an int >= 0"),
-        (_set("seed", True), "seed: must be an int >= 0"),
+        (_set("seed", -1), r"seed: must be an int in \[0, "),
+        (_set("seed", True), r"seed: must be an int in \[0, "),
+        (_set("seed", 10**100), r"seed: must be an int in \[0, "),
         (_set("curve.1.eval_score", 1.5), r"curve\[1\]\.eval_score: must be a number in \[0, 1\]"),
         (_set("curve.2.step", 5000), r"curve\[2\]\.step: must be greater than the previous step 5000"),
         (_set("curve.0.eval_return", KeyError), r"curve\[0\]: missing key\(s\) \['eval_return'\]"),
@@ -323,3 +324,48 @@ def test_from_dict_does_not_alias_the_input():
     kept = copy.deepcopy(data)
     Result.from_dict(data).to_dict()
     assert data == kept
+
+
+@pytest.mark.parametrize("version", [1.0, True, "2", None])
+def test_a_schema_version_that_is_not_an_int_is_refused(version):
+    data = _valid()
+    data["schema_version"] = version
+    with pytest.raises(ResultsError, match="schema_version is"):
+        validate(data)
+
+
+def test_reading_refuses_duplicate_keys_deep_nesting_and_huge_files(tmp_path):
+    text = json.dumps(_valid())
+    dup = tmp_path / "dup.json"
+    dup.write_text(text[:-1] + ', "seed": 4}')
+    with pytest.raises(ResultsError, match=r"duplicate key\(s\) \['seed'\]"):
+        read_result(dup)
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(ResultsError, match="nested deeper than"):
+        read_result(deep)
+    big = tmp_path / "big.json"
+    with open(big, "wb") as f:
+        f.truncate(results.MAX_RESULT_BYTES + 1)
+    with pytest.raises(ResultsError, match="more than a results file may hold"):
+        read_result(big)
+
+
+def test_reading_never_blocks_on_a_fifo_or_reads_a_device(tmp_path):
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    with pytest.raises(ResultsError, match="not a regular file"):
+        read_result(fifo)
+    link = tmp_path / "zero.json"
+    link.symlink_to("/dev/zero")
+    with pytest.raises(ResultsError, match="not a regular file"):
+        read_result(link)
+
+
+def test_results_are_written_readable_by_colleagues(tmp_path):
+    old = os.umask(0o022)
+    try:
+        path = write_result(make_result(), tmp_path / "r.json")
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o644
