@@ -68,13 +68,26 @@ def test_a_fresh_process_without_the_model_code_gives_the_same_rewards(saved, tm
 
 
 def test_a_damaged_or_truncated_artefact_is_refused(saved, tmp_path):
+    import onnx
+
     _, path, _ = saved
-    data = bytearray(path.read_bytes())
-    flipped = tmp_path / "flipped.onnx"
-    data[len(data) // 2] ^= 0x01
-    flipped.write_bytes(bytes(data))
+    model = onnx.load_from_string(path.read_bytes())
+    weights = next(t for t in model.graph.initializer if t.raw_data)
+    raw = bytearray(weights.raw_data)
+    raw[0] ^= 0x01  # one bit of one weight: still a well-formed model
+    weights.raw_data = bytes(raw)
+    edited = tmp_path / "edited.onnx"
+    edited.write_bytes(model.SerializeToString())
     with pytest.raises(ArtefactError, match="checksum does not match"):
-        load_reward(flipped)
+        load_reward(edited)
+    original = path.read_bytes()
+    for offset in (len(original) // 3, len(original) // 2):  # a flipped byte anywhere: wire format or checksum
+        data = bytearray(original)
+        data[offset] ^= 0x01
+        flipped = tmp_path / f"flipped{offset}.onnx"
+        flipped.write_bytes(bytes(data))
+        with pytest.raises(ArtefactError, match=r"checksum does not match|truncated or damaged"):
+            load_reward(flipped)
     truncated = tmp_path / "truncated.onnx"
     truncated.write_bytes(path.read_bytes()[:500])
     with pytest.raises(ArtefactError, match="truncated or damaged"):
