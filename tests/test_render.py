@@ -111,3 +111,14 @@ def test_a_forked_child_renders_the_same_frames():
         os._exit(0 if ok else 1)
     _, status = os.waitpid(pid, 0)
     assert os.waitstatus_to_exitcode(status) == 0
+
+
+def test_the_renderer_cache_stays_bounded_however_many_styles_are_drawn():
+    from mqme_bench.envs import render
+
+    env = gym.make("MQME-Sweep-ShortStick-v0", obs_type="pixels", random_colors=True, random_shapes=True)
+    for seed in range(3 * render.CACHE_SIZE):
+        env.reset(seed=seed)
+    assert len(render._CACHE) <= render.CACHE_SIZE
+    style = env.unwrapped.style
+    assert render.get_renderer(style, 112) is render.get_renderer(style, 112)  # the last used is kept

@@ -15,6 +15,7 @@ from __future__ import annotations
 import colorsys
 import math
 import os
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Final
 
@@ -483,12 +484,20 @@ def render_states(
     return get_renderer(style, size).render_batch(states)
 
 
-_CACHE: dict[tuple[SceneStyle, tuple[int, int]], Renderer] = {}
+CACHE_SIZE: Final = 64
+"""Renderers kept per process, least recently used dropped first: memory stays bounded however
+many styles (random shapes and colours) an env draws."""
+_CACHE: OrderedDict[tuple[SceneStyle, tuple[int, int]], Renderer] = OrderedDict()
 
 
 def get_renderer(style: SceneStyle, size: int | tuple[int, int] = 112) -> Renderer:
-    """A shared ``Renderer`` for ``style`` at ``size`` (compiled once per process)."""
+    """A shared ``Renderer`` for ``style`` at ``size`` (built once, kept among the ``CACHE_SIZE`` last used)."""
     key = (style, _parse_size(size))
-    if key not in _CACHE:
-        _CACHE[key] = Renderer(style, key[1])
-    return _CACHE[key]
+    renderer = _CACHE.get(key)
+    if renderer is None:
+        renderer = _CACHE[key] = Renderer(style, key[1])
+        while len(_CACHE) > CACHE_SIZE:
+            _CACHE.popitem(last=False)
+    else:
+        _CACHE.move_to_end(key)
+    return renderer
