@@ -23,24 +23,31 @@ each checkpoint), ``model.zip`` (the final policy), ``tb/`` (TensorBoard: ``char
 ``losses/actor_loss``, ``losses/critic_loss`` (also as CleanRL's ``losses/qf_loss``),
 ``losses/qf1_values``, ``losses/qf2_values``, ``losses/alpha``, ``losses/alpha_loss``, and the
 run's hyperparameters as text; mirrored to Weights & Biases with ``tracking``) and, while
-running, ``checkpoints/``. Checkpoints are taken after an evaluation at episode boundaries (SB3
-model with optimisers, replay buffer, RNG states, curve so far). Run the same call again after a
-crash and it resumes from the last one, reproducing the uninterrupted run exactly on the same
-CPU machine (CUDA kernels need not repeat bit for bit); a checkpoint that cannot be read is
-discarded and the run restarts cleanly. A finished result is never overwritten unless
-``overwrite=True``. The reward callable must be deterministic and stateless across calls.
+running, ``checkpoints/``. Checkpoints are taken after an evaluation at episode boundaries and
+hold no pickles: ``state.json`` (run state, SB3 counters, generator states), ``tensors.pt``
+(state dicts, read with ``weights_only=True``) and ``replay.npz`` (read with
+``allow_pickle=False``); the identity in ``state.json`` is checked before any tensor is read, so
+a run folder from elsewhere never executes code. Run the same call again after a crash and it
+resumes from the newest checkpoint, reproducing the uninterrupted run exactly on the same CPU
+machine (CUDA kernels need not repeat bit for bit). A checkpoint that cannot be parsed is set
+aside as ``*.unreadable`` (never deleted) and the one before it is used, else the run restarts;
+a disk or permission error stops the run with ``CheckpointError`` and changes nothing. A
+finished result is never overwritten unless ``overwrite=True``. The reward callable must be
+deterministic and stateless across calls.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
+import json
 import os
-import pickle
 import random
 import shutil
 import time
 import warnings
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
@@ -71,7 +78,7 @@ from mqme_bench.envs.embodiments import Embodiment, get_embodiment
 from mqme_bench.envs.geometry import NUM_DEBRIS
 from mqme_bench.envs.render import get_renderer
 from mqme_bench.envs.world import CONTROL_HZ
-from mqme_bench.metrics import RewardFn, apply_reward, reward_frame_size, reward_metrics
+from mqme_bench.metrics import RewardFn, RewardMetrics, apply_reward, reward_frame_size, reward_metrics
 from mqme_bench.results import DatasetUsed, EvalPoint, LabelsUsed, MethodFile, Result, RewardInfo
 
 __all__ = [
@@ -81,6 +88,7 @@ __all__ = [
     "PAPER",
     "PAPER_STEPS",
     "QUICK",
+    "CheckpointError",
     "ProtocolConfig",
     "Tracking",
     "config_for",
@@ -99,7 +107,6 @@ MAX_SEED: Final = EVAL_SEED_BASE // SEED_BLOCK
 PAPER_STEPS: Final = {"gripper": 500_000, "shortstick": 500_000, "mediumstick": 250_000, "longstick": 75_000}
 RESULT_FILE: Final = "result.json"
 CHECKPOINTS: Final = "checkpoints"
-_LATEST: Final = "LATEST"
 
 
 @dataclass(frozen=True)
@@ -520,79 +527,196 @@ def _new_model(config: ProtocolConfig, venv: VecEnv, seed: int, device: str) -> 
     )
 
 
-def _rng_states(model: _SAC) -> dict[str, Any]:
-    return {
-        "python": random.getstate(),
-        "numpy": np.random.get_state(),  # noqa: NPY002 - SB3 samples replay minibatches from it
-        "torch": torch.get_rng_state(),
-        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
-        "action_space": model.action_space.np_random.bit_generator.state,
-    }
+_KEEP_CHECKPOINTS: Final = 2
+"""Checkpoints kept: the newest and the one before it, the fallback if the newest cannot be read."""
+_FATAL_ERRNOS: Final = frozenset({errno.EIO, errno.EACCES, errno.EPERM, errno.ENOSPC, errno.EROFS})
+"""I/O errors that say nothing about the checkpoint itself: the run stops and touches nothing."""
 
 
-def _restore_rng_states(model: _SAC, states: dict[str, Any]) -> None:
-    random.setstate(states["python"])
-    np.random.set_state(states["numpy"])  # noqa: NPY002
-    torch.set_rng_state(states["torch"])
-    if states["cuda"] is not None and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(states["cuda"])
-    model.action_space.np_random.bit_generator.state = states["action_space"]
+class CheckpointError(RuntimeError):
+    """A checkpoint cannot be read for a reason that is not its own (a disk or permission error)."""
 
 
 def _save_checkpoint(folder: Path, model: _SAC, venv: VecEnv, state: dict[str, Any]) -> None:
-    """Write a complete checkpoint directory, then point ``LATEST`` at it (atomically), then drop older ones."""
+    """Write a checkpoint folder that holds no pickles (renamed into place: atomic), then prune old ones.
+
+    ``state.json``: the run state, SB3's counters and every generator's state (JSON);
+    ``tensors.pt``: torch state dicts and RNG tensors (read back with ``weights_only=True``);
+    ``replay.npz``: the replay buffer's arrays (read back with ``allow_pickle=False``).
+    """
     name = f"step-{model.num_timesteps:010d}"
     tmp = folder / f"{name}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    model.save(tmp / "model.zip")
-    model.save_replay_buffer(tmp / "replay.pkl")
-    # At an episode boundary every sub-env has just been reset: resume replays that reset.
-    extra = {"next_episode": [k - 1 for k in venv.get_attr("next_episode")], "rng": _rng_states(model)}
-    with open(tmp / "state.pkl", "wb") as f:
-        pickle.dump({**state, **extra}, f)
+    numpy_state = np.random.get_state()  # noqa: NPY002 - SB3 samples replay minibatches from it
+    python_state = random.getstate()
+    doc = {
+        "format": CHECKPOINT_FORMAT,
+        "identity": state["identity"],
+        "curve": [asdict(p) for p in state["curve"]],
+        "wall_time_s": state["wall_time_s"],
+        "resumed_at": list(state["resumed_at"]),
+        "reward_metrics": None if state["reward_metrics"] is None else asdict(state["reward_metrics"]),
+        # At an episode boundary every sub-env has just been reset: resume replays that reset.
+        "next_episode": [k - 1 for k in venv.get_attr("next_episode")],
+        "sb3": {
+            "num_timesteps": model.num_timesteps,
+            "n_updates": model._n_updates,
+            "episode_num": model._episode_num,
+            "ep_info_buffer": [dict(e) for e in (model.ep_info_buffer or ())],
+        },
+        "rng": {
+            "python": [python_state[0], list(python_state[1]), python_state[2]],
+            "numpy": [numpy_state[0], int(numpy_state[2]), int(numpy_state[3]), float(numpy_state[4])],
+            "action_space": model.action_space.np_random.bit_generator.state,
+        },
+    }
+    tensors = {
+        "policy": model.policy.state_dict(),
+        "actor_optimizer": model.actor.optimizer.state_dict(),
+        "critic_optimizer": model.critic.optimizer.state_dict(),
+        "log_ent_coef": model.log_ent_coef.detach().cpu(),
+        "ent_coef_optimizer": model.ent_coef_optimizer.state_dict(),
+        "torch_rng": torch.get_rng_state(),
+        "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+    }
+    torch.save(tensors, tmp / "tensors.pt")
+    buffer = model.replay_buffer
+    arrays = {k: getattr(buffer, k) for k in _REPLAY_ARRAYS}
+    np.savez(tmp / "replay.npz", numpy_keys=numpy_state[1], pos=buffer.pos, full=buffer.full, **arrays)
+    (tmp / "state.json").write_text(json.dumps(results.jsonable(doc), allow_nan=False))
     shutil.rmtree(folder / name, ignore_errors=True)
     os.replace(tmp, folder / name)
-    pointer = folder / f"{_LATEST}.tmp"
-    pointer.write_text(name)
-    os.replace(pointer, folder / _LATEST)
+    kept = sorted(folder.glob("step-??????????"), reverse=True)[:_KEEP_CHECKPOINTS]
     for old in folder.glob("step-*"):
-        if old.name != name:
+        if old not in kept and not old.name.endswith(_UNREADABLE):
             shutil.rmtree(old, ignore_errors=True)
 
 
-def _load_checkpoint(
-    folder: Path, identity: dict[str, Any], venv: VecEnv, device: str
-) -> tuple[_SAC, dict[str, Any]] | None:
-    """The model and run state of the last checkpoint, or None (a broken checkpoint is removed, with a warning)."""
-    if not (folder / _LATEST).is_file():
-        return None
-    try:
-        path = folder / (folder / _LATEST).read_text().strip()
-        with open(path / "state.pkl", "rb") as f:
-            state = pickle.load(f)
-        theirs = state["identity"]
-    except (OSError, pickle.UnpicklingError, EOFError, KeyError, TypeError) as err:
-        return _discard(folder, err)
-    if theirs != identity:
-        raise ValueError(
-            f"{folder} holds a checkpoint of a different run ({theirs}); use another out_dir, "
-            f"or overwrite=True to discard it"
-        )
-    try:
-        model = _SAC.load(path / "model.zip", env=venv, device=device)
-        model.load_replay_buffer(path / "replay.pkl")
-    except Exception as err:  # SB3 raises many kinds on a damaged file; any of them means "start over"
-        return _discard(folder, err)
-    for i, k in enumerate(state.pop("next_episode")):
+CHECKPOINT_FORMAT: Final = "mqme-checkpoint/2"
+_REPLAY_ARRAYS: Final = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+_UNREADABLE: Final = ".unreadable"
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    doc = json.loads(path.read_text())
+    if not isinstance(doc, dict) or doc.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint")
+    return doc
+
+
+def _restore(
+    path: Path, doc: dict[str, Any], config: ProtocolConfig, venv: VecEnv, seed: int, device: str
+) -> tuple[_SAC, dict[str, Any]]:
+    """A fresh model with the checkpoint's weights, optimisers, replay buffer, counters and generators."""
+    tensors = torch.load(path / "tensors.pt", map_location=device, weights_only=True)
+    with np.load(path / "replay.npz", allow_pickle=False) as replay:
+        arrays = {k: replay[k] for k in (*_REPLAY_ARRAYS, "numpy_keys", "pos", "full")}
+    model = _new_model(config, venv, seed, device)
+    model.policy.load_state_dict(tensors["policy"])
+    model.actor.optimizer.load_state_dict(tensors["actor_optimizer"])
+    model.critic.optimizer.load_state_dict(tensors["critic_optimizer"])
+    with torch.no_grad():
+        model.log_ent_coef.copy_(tensors["log_ent_coef"])
+    model.ent_coef_optimizer.load_state_dict(tensors["ent_coef_optimizer"])
+    buffer = model.replay_buffer
+    for k in _REPLAY_ARRAYS:
+        if arrays[k].shape != getattr(buffer, k).shape:
+            raise ValueError(f"replay buffer {k} has shape {arrays[k].shape}, want {getattr(buffer, k).shape}")
+        getattr(buffer, k)[...] = arrays[k]
+    buffer.pos, buffer.full = int(arrays["pos"]), bool(arrays["full"])
+    sb3 = doc["sb3"]
+    model.num_timesteps, model._n_updates, model._episode_num = (
+        sb3["num_timesteps"],
+        sb3["n_updates"],
+        sb3["episode_num"],
+    )
+    model.ep_info_buffer = deque(sb3["ep_info_buffer"], maxlen=model._stats_window_size)
+    model.ep_success_buffer = deque(maxlen=model._stats_window_size)
+    for i, k in enumerate(doc["next_episode"]):
         venv.set_attr("next_episode", k, indices=i)
-    _restore_rng_states(model, state.pop("rng"))
+    rng = doc["rng"]
+    version, keys, gauss = rng["python"]
+    random.setstate((version, tuple(keys), gauss))
+    name, pos, has_gauss, cached = rng["numpy"]
+    np.random.set_state((name, arrays["numpy_keys"], pos, has_gauss, cached))  # noqa: NPY002
+    torch.set_rng_state(tensors["torch_rng"].cpu())
+    if tensors["cuda_rng"] and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all([t.cpu() for t in tensors["cuda_rng"]])
+    model.action_space.np_random.bit_generator.state = rng["action_space"]
+    state = {
+        "identity": doc["identity"],
+        "curve": [EvalPoint(**p) for p in doc["curve"]],
+        "wall_time_s": doc["wall_time_s"],
+        "resumed_at": doc["resumed_at"],
+        "reward_metrics": None if doc["reward_metrics"] is None else RewardMetrics(**doc["reward_metrics"]),
+    }
     return model, state
 
 
-def _discard(folder: Path, err: BaseException) -> None:
-    warnings.warn(f"discarding the unreadable checkpoint in {folder} ({err!r}); starting over", stacklevel=4)
-    shutil.rmtree(folder)
+def _load_checkpoint(
+    folder: Path, identity: dict[str, Any], config: ProtocolConfig, venv: VecEnv, seed: int, device: str
+) -> tuple[_SAC, dict[str, Any]] | None:
+    """The model and run state of the newest readable checkpoint, or None if there is none.
+
+    The identity in ``state.json`` is compared before any tensor is read (``ValueError`` for a
+    checkpoint of another run). A checkpoint that cannot be parsed is renamed ``*.unreadable``,
+    with a warning, and the one before it is tried; nothing is deleted. A disk or permission
+    error (EIO, EACCES, ENOSPC, ...) raises ``CheckpointError`` and changes nothing.
+    """
+    if not folder.is_dir():
+        return None
+    for path in sorted(folder.glob("step-??????????"), reverse=True):
+        try:
+            doc = _read_json(path / "state.json")
+            theirs = doc["identity"]
+        except OSError as err:
+            if err.errno in _FATAL_ERRNOS:
+                raise CheckpointError(
+                    f"cannot read the checkpoint {path}: {err.strerror}; nothing was changed"
+                ) from err
+            _set_aside(path, err)
+            continue
+        except (ValueError, KeyError, TypeError) as err:
+            _set_aside(path, err)
+            continue
+        if theirs != results.jsonable(identity):
+            raise ValueError(
+                f"{folder} holds a checkpoint of a different run ({theirs}); use another out_dir, "
+                f"or overwrite=True to discard it"
+            )
+        try:
+            return _restore(path, doc, config, venv, seed, device)
+        except OSError as err:
+            if err.errno in _FATAL_ERRNOS:
+                raise CheckpointError(
+                    f"cannot read the checkpoint {path}: {err.strerror}; nothing was changed"
+                ) from err
+            _set_aside(path, err)
+        except Exception as err:  # a damaged tensor or array file: torch and numpy raise many kinds
+            _set_aside(path, err)
+    return None
+
+
+def _drop_checkpoints(folder: Path) -> None:
+    """After a finished run: remove its checkpoints, keeping any set aside as unreadable (for inspection)."""
+    for path in folder.glob("step-*"):
+        if not path.name.endswith(_UNREADABLE):
+            shutil.rmtree(path, ignore_errors=True)
+    with contextlib.suppress(OSError):
+        folder.rmdir()  # only if nothing was set aside
+
+
+def _raise_if_fatal(path: Path, err: OSError) -> None:
+    if err.errno in _FATAL_ERRNOS:
+        raise CheckpointError(f"cannot read the checkpoint {path}: {err.strerror}; nothing was changed") from err
+
+
+def _set_aside(path: Path, err: BaseException) -> None:
+    aside = path.with_name(path.name + _UNREADABLE)
+    warnings.warn(f"setting aside the unreadable checkpoint {path} as {aside.name} ({err!r})", stacklevel=4)
+    shutil.rmtree(aside, ignore_errors=True)
+    os.replace(path, aside)
 
 
 def _check_run(config: ProtocolConfig, emb: Embodiment, seed: int) -> None:
@@ -725,7 +849,7 @@ def run(
         "reward": asdict(reward_info),
     }
     venv = make_training_env(emb.name, config, seed, reward, reward_info.frame_size)
-    resumed = _load_checkpoint(ckpt_dir, identity, venv, device)
+    resumed = _load_checkpoint(ckpt_dir, identity, config, venv, seed, device)
     if resumed is None:
         model = _new_model(config, venv, seed, device)
         metrics = None
@@ -823,7 +947,7 @@ def run(
     final = result("finished")
     model.save(out / "model.zip")
     results.write_result(final, result_path, overwrite=overwrite)
-    shutil.rmtree(ckpt_dir, ignore_errors=True)
+    _drop_checkpoints(ckpt_dir)
     return final
 
 

@@ -69,8 +69,8 @@ def test_the_paper_config_is_xirls_sac():
 
 def test_overriding_a_config_renames_it():
     assert config_for("quick", total_steps=None) is protocol.QUICK
-    custom = config_for("quick", total_steps=1000, eval_every=500, checkpoint_every=500)
-    assert custom.name == "quick-custom" and custom.total_steps == 1000
+    custom = config_for("quick", total_steps=5000, eval_every=500, checkpoint_every=500)
+    assert custom.name == "quick-custom" and custom.total_steps == 5000
     with pytest.raises(ValueError, match=r"unknown config field\(s\) \['steps'\]"):
         config_for("quick", steps=10)
     with pytest.raises(ValueError, match="unknown config 'fast'"):
@@ -185,7 +185,7 @@ def test_a_killed_run_resumes_from_its_checkpoint_and_matches_an_uninterrupted_r
         _run(tmp_path / "killed", on_step=crash_at(150))
     partial = read_result(tmp_path / "killed" / "result.json")
     assert partial.status == "running" and [p.step for p in partial.curve] == [0, 100]
-    assert (tmp_path / "killed" / "checkpoints" / "LATEST").read_text() == "step-0000000100"
+    assert sorted(p.name for p in (tmp_path / "killed" / "checkpoints").iterdir()) == ["step-0000000100"]
     resumed = _run(tmp_path / "killed")
     assert resumed.resumed_at == (100,)
     assert resumed.curve == whole.curve  # same evaluations, to the last bit
@@ -200,13 +200,50 @@ def crashed(tmp_path_factory) -> Path:
     return out
 
 
-@pytest.mark.parametrize("damaged", ["state.pkl", "model.zip", "replay.pkl"])
-def test_an_unreadable_checkpoint_restarts_the_run_cleanly(tmp_path, crashed, damaged):
+@pytest.mark.parametrize("damaged", ["state.json", "tensors.pt", "replay.npz"])
+def test_an_unreadable_checkpoint_is_set_aside_and_the_run_restarts_cleanly(tmp_path, crashed, damaged):
     shutil.copytree(crashed, tmp_path, dirs_exist_ok=True)
     (tmp_path / "checkpoints" / "step-0000000100" / damaged).write_bytes(b"garbage")
-    with pytest.warns(UserWarning, match="discarding the unreadable checkpoint"):
+    with pytest.warns(UserWarning, match="setting aside the unreadable checkpoint"):
         result = _run(tmp_path)
     assert result.resumed_at == () and [p.step for p in result.curve] == [0, 100, 200]
+    assert (tmp_path / "checkpoints" / "step-0000000100.unreadable" / damaged).read_bytes() == b"garbage"
+
+
+def test_checkpoints_hold_no_pickles_and_a_planted_one_is_never_loaded(tmp_path, crashed):
+    import pickle
+
+    shutil.copytree(crashed, tmp_path, dirs_exist_ok=True)
+    step = tmp_path / "checkpoints" / "step-0000000100"
+    assert sorted(p.name for p in step.iterdir()) == ["replay.npz", "state.json", "tensors.pt"]
+
+    class Boom:
+        def __reduce__(self):
+            return (open, (str(tmp_path / "pwned"), "w"))
+
+    (step / "state.pkl").write_bytes(pickle.dumps(Boom()))
+    (step / "replay.pkl").write_bytes(pickle.dumps(Boom()))
+    result = _run(tmp_path)
+    assert result.resumed_at == (100,) and not (tmp_path / "pwned").exists()
+
+
+def test_a_disk_error_stops_the_run_and_touches_nothing(tmp_path, crashed, monkeypatch):
+    import errno
+    from pathlib import Path as _Path
+
+    shutil.copytree(crashed, tmp_path, dirs_exist_ok=True)
+    before = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
+    real = _Path.read_text
+
+    def failing(self, *args, **kwargs):
+        if self.name == "state.json":
+            raise OSError(errno.EIO, "Input/output error")
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(_Path, "read_text", failing)
+    with pytest.raises(protocol.CheckpointError, match="Input/output error; nothing was changed"):
+        _run(tmp_path)
+    assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == before
 
 
 def test_a_checkpoint_of_another_config_is_refused(tmp_path, crashed):
