@@ -278,6 +278,18 @@ def _reward_stage(
     device: str,
     provenance: Mapping[str, Any],
 ) -> Result:
+    with protocol.run_lock(out):  # one run per folder, as the RL stage
+        return _learn_score_save(args, name, learn_reward, out, device, provenance)
+
+
+def _learn_score_save(
+    args: Any,
+    name: str,
+    learn_reward: Callable[[Any, str], LearnedReward],
+    out: Path,
+    device: str,
+    provenance: Mapping[str, Any],
+) -> Result:
     run: RunArgs = args.run
     record_path = out / REWARD_RESULT_FILE
     if not run.overwrite:
@@ -354,7 +366,7 @@ def main(
     default_name = name(args) if name is not None else None
     try:
         result = run_method(args, learn_reward, file=file, name=default_name)  # type: ignore[arg-type]
-    except (ValueError, FileExistsError, DatasetError, LeakageError) as err:
+    except (ValueError, FileExistsError, DatasetError, LeakageError, RuntimeError) as err:
         sys.exit(f"error: {err}")
     print(_summary(result))
     if result.reward_metrics is not None:

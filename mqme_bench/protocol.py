@@ -698,6 +698,35 @@ def _load_checkpoint(
     return None
 
 
+@contextlib.contextmanager
+def run_lock(folder: Path):
+    """Hold an exclusive lock on a run folder (``<folder>/.lock``) or fail at once naming the holder.
+
+    Two runs in one folder would overwrite each other's checkpoints and logs; the lock is released
+    when the run ends, also when it is killed (the operating system drops it with the process).
+    """
+    import fcntl
+
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / ".lock"
+    with open(path, "a+") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "another process"
+            raise RuntimeError(f"{folder} is in use by {holder}; wait for it or use another out_dir") from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"process {os.getpid()}")
+        f.flush()
+        try:
+            yield
+        finally:
+            f.seek(0)
+            f.truncate()
+
+
 def _drop_checkpoints(folder: Path) -> None:
     """After a finished run: remove its checkpoints, keeping any set aside as unreadable (for inspection)."""
     for path in folder.glob("step-*"):
@@ -781,7 +810,8 @@ def run(
 
     A learned reward is first scored on the held-out embodiment's test demos (``reward_metrics``,
     recorded with the demos' dataset id), and must come with its provenance: the datasets it was
-    learned from and the labels it consumed.
+    learned from and the labels it consumed. The run holds ``out_dir``'s lock (``run_lock``): a
+    second run in the same folder fails at once with ``RuntimeError`` naming the first.
 
     Args:
         method: the method's name, recorded in the result (e.g. ``"gt_sac"``, ``"xirl"``).
@@ -833,122 +863,123 @@ def run(
             raise ValueError(f"test_demos must all be of the held-out embodiment {emb.name!r}")
         datasets.append(DatasetUsed(test_demos[0].dataset_id, "test_demos"))
     out = Path(out_dir)
-    result_path, ckpt_dir = out / RESULT_FILE, out / CHECKPOINTS
-    if overwrite:
-        shutil.rmtree(ckpt_dir, ignore_errors=True)
-        shutil.rmtree(out / "tb", ignore_errors=True)
-    else:
-        results.check_writable(result_path)
-    started = time.perf_counter()
-    device = _device(device)
-    identity = {
-        "method": method,
-        "config": config.to_dict(),
-        "embodiment": emb.name,
-        "seed": seed,
-        "reward": asdict(reward_info),
-    }
-    venv = make_training_env(emb.name, config, seed, reward, reward_info.frame_size)
-    resumed = _load_checkpoint(ckpt_dir, identity, config, venv, seed, device)
-    if resumed is None:
-        model = _new_model(config, venv, seed, device)
-        metrics = None
-        if reward is not None:
-            metrics = reward_metrics(reward, test_demos, size=reward_info.frame_size)  # type: ignore[arg-type]
-        state: dict[str, Any] = {
-            "identity": identity,
-            "curve": [],
-            "wall_time_s": 0.0,
-            "resumed_at": [],
-            "reward_metrics": metrics,
+    with run_lock(out):  # one run per folder: a second fails at once, naming the first
+        result_path, ckpt_dir = out / RESULT_FILE, out / CHECKPOINTS
+        if overwrite:
+            shutil.rmtree(ckpt_dir, ignore_errors=True)
+            shutil.rmtree(out / "tb", ignore_errors=True)
+        else:
+            results.check_writable(result_path)
+        started = time.perf_counter()
+        device = _device(device)
+        identity = {
+            "method": method,
+            "config": config.to_dict(),
+            "embodiment": emb.name,
+            "seed": seed,
+            "reward": asdict(reward_info),
         }
-    else:
-        model, state = resumed
-        state["resumed_at"].append(model.num_timesteps)
-    video_dir = out / "videos" if capture_video else None
-    evaluator = _Evaluator(emb.name, config.eval_episodes, config.frame_stack, video_dir)
-    hyperparameters = {"method": method, "embodiment": emb.name, "seed": seed, **config.to_dict()}
-    hyperparameters.update({f"reward.{k}": v for k, v in asdict(reward_info).items()})
-    hyperparameters.update({f"method.{k}": v for k, v in (method_args or {}).items()})
-    if wandb is not None:
-        run_id = hashlib.sha256(repr(sorted(identity.items())).encode()).hexdigest()[:16]  # the same run resumes
-        out.mkdir(parents=True, exist_ok=True)
-        wandb.init(
-            project=tracking.project,
-            entity=tracking.entity,
-            name=f"{method}__{emb.name}__{config.name}__seed{seed}",
-            id=run_id,
-            resume="allow",
-            config=results.jsonable(hyperparameters),
-            dir=str(out),
-            sync_tensorboard=True,
-        )
-    writer = _summary_writer(out / "tb", purge_step=model.num_timesteps if resumed else None)
-    if writer is not None and resumed is None:
-        table = "\n".join(f"|{k}|{v}|" for k, v in hyperparameters.items())
-        writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
-    model.set_logger(Logger(None, [_Scalars(writer)] if writer is not None else []))
-    git_commit, git_dirty = results.git_state()
-    hardware = results.hardware_info(device)
-    wall_before = state["wall_time_s"]
-
-    def result(status: str) -> Result:
-        return Result(
-            method=method,
-            stage="rl",
-            config=config.to_dict(),
-            embodiment=emb.name,
-            seed=seed,
-            reward=reward_info,
-            curve=tuple(state["curve"]),
-            wall_time_s=wall_before + time.perf_counter() - started,
-            hardware=hardware,
-            status=status,
-            datasets=tuple(datasets),
-            labels=tuple(labels),
-            method_file=method_file,
-            method_args=dict(method_args or {}),
-            reward_metrics=state["reward_metrics"],
-            resumed_at=tuple(state["resumed_at"]),
-            git_commit=git_commit,
-            git_dirty=git_dirty,
-        )
-
-    def evaluate() -> None:
-        point = evaluator(lambda obs: model.predict(obs, deterministic=True)[0], model.num_timesteps)
-        state["curve"].append(point)
-        bar.set_postfix(eval_score=f"{point.eval_score:.3f}", eval_return=f"{point.eval_return:.1f}")
-        if writer is not None:
-            writer.add_scalar("charts/eval_score", point.eval_score, point.step)
-            writer.add_scalar("charts/eval_return", point.eval_return, point.step)
-
-    desc = f"{method} {emb.name} seed {seed}"
-    try:
-        with tqdm(
-            total=config.total_steps, initial=model.num_timesteps, desc=desc, unit="step", disable=not progress
-        ) as bar:
-            callback = _Progress(bar, writer, config.n_envs, on_step)
-            if not state["curve"]:
-                evaluate()
-            while model.num_timesteps < config.total_steps:
-                model.learn(config.eval_every, callback=callback, log_interval=1, reset_num_timesteps=False)
-                evaluate()
-                if model.num_timesteps % config.checkpoint_every == 0 and model.num_timesteps < config.total_steps:
-                    state["wall_time_s"] = wall_before + time.perf_counter() - started
-                    _save_checkpoint(ckpt_dir, model, venv, state)
-                    results.write_result(result("running"), result_path, overwrite=overwrite)
-    finally:
-        if writer is not None:
-            writer.close()
+        venv = make_training_env(emb.name, config, seed, reward, reward_info.frame_size)
+        resumed = _load_checkpoint(ckpt_dir, identity, config, venv, seed, device)
+        if resumed is None:
+            model = _new_model(config, venv, seed, device)
+            metrics = None
+            if reward is not None:
+                metrics = reward_metrics(reward, test_demos, size=reward_info.frame_size)  # type: ignore[arg-type]
+            state: dict[str, Any] = {
+                "identity": identity,
+                "curve": [],
+                "wall_time_s": 0.0,
+                "resumed_at": [],
+                "reward_metrics": metrics,
+            }
+        else:
+            model, state = resumed
+            state["resumed_at"].append(model.num_timesteps)
+        video_dir = out / "videos" if capture_video else None
+        evaluator = _Evaluator(emb.name, config.eval_episodes, config.frame_stack, video_dir)
+        hyperparameters = {"method": method, "embodiment": emb.name, "seed": seed, **config.to_dict()}
+        hyperparameters.update({f"reward.{k}": v for k, v in asdict(reward_info).items()})
+        hyperparameters.update({f"method.{k}": v for k, v in (method_args or {}).items()})
         if wandb is not None:
-            wandb.finish()
-        evaluator.close()
-        venv.close()
-    final = result("finished")
-    model.save(out / "model.zip")
-    results.write_result(final, result_path, overwrite=overwrite)
-    _drop_checkpoints(ckpt_dir)
-    return final
+            run_id = hashlib.sha256(repr(sorted(identity.items())).encode()).hexdigest()[:16]  # the same run resumes
+            out.mkdir(parents=True, exist_ok=True)
+            wandb.init(
+                project=tracking.project,
+                entity=tracking.entity,
+                name=f"{method}__{emb.name}__{config.name}__seed{seed}",
+                id=run_id,
+                resume="allow",
+                config=results.jsonable(hyperparameters),
+                dir=str(out),
+                sync_tensorboard=True,
+            )
+        writer = _summary_writer(out / "tb", purge_step=model.num_timesteps if resumed else None)
+        if writer is not None and resumed is None:
+            table = "\n".join(f"|{k}|{v}|" for k, v in hyperparameters.items())
+            writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
+        model.set_logger(Logger(None, [_Scalars(writer)] if writer is not None else []))
+        git_commit, git_dirty = results.git_state()
+        hardware = results.hardware_info(device)
+        wall_before = state["wall_time_s"]
+
+        def result(status: str) -> Result:
+            return Result(
+                method=method,
+                stage="rl",
+                config=config.to_dict(),
+                embodiment=emb.name,
+                seed=seed,
+                reward=reward_info,
+                curve=tuple(state["curve"]),
+                wall_time_s=wall_before + time.perf_counter() - started,
+                hardware=hardware,
+                status=status,
+                datasets=tuple(datasets),
+                labels=tuple(labels),
+                method_file=method_file,
+                method_args=dict(method_args or {}),
+                reward_metrics=state["reward_metrics"],
+                resumed_at=tuple(state["resumed_at"]),
+                git_commit=git_commit,
+                git_dirty=git_dirty,
+            )
+
+        def evaluate() -> None:
+            point = evaluator(lambda obs: model.predict(obs, deterministic=True)[0], model.num_timesteps)
+            state["curve"].append(point)
+            bar.set_postfix(eval_score=f"{point.eval_score:.3f}", eval_return=f"{point.eval_return:.1f}")
+            if writer is not None:
+                writer.add_scalar("charts/eval_score", point.eval_score, point.step)
+                writer.add_scalar("charts/eval_return", point.eval_return, point.step)
+
+        desc = f"{method} {emb.name} seed {seed}"
+        try:
+            with tqdm(
+                total=config.total_steps, initial=model.num_timesteps, desc=desc, unit="step", disable=not progress
+            ) as bar:
+                callback = _Progress(bar, writer, config.n_envs, on_step)
+                if not state["curve"]:
+                    evaluate()
+                while model.num_timesteps < config.total_steps:
+                    model.learn(config.eval_every, callback=callback, log_interval=1, reset_num_timesteps=False)
+                    evaluate()
+                    if model.num_timesteps % config.checkpoint_every == 0 and model.num_timesteps < config.total_steps:
+                        state["wall_time_s"] = wall_before + time.perf_counter() - started
+                        _save_checkpoint(ckpt_dir, model, venv, state)
+                        results.write_result(result("running"), result_path, overwrite=overwrite)
+        finally:
+            if writer is not None:
+                writer.close()
+            if wandb is not None:
+                wandb.finish()
+            evaluator.close()
+            venv.close()
+        final = result("finished")
+        model.save(out / "model.zip")
+        results.write_result(final, result_path, overwrite=overwrite)
+        _drop_checkpoints(ckpt_dir)
+        return final
 
 
 def random_policy_reference(

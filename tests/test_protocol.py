@@ -345,3 +345,13 @@ def test_tracking_mirrors_the_run_to_weights_and_biases_offline(tmp_path, monkey
     runs = list((tmp_path / "wandb").glob("offline-run-*"))
     assert len(runs) == 1 and list(runs[0].glob("*.wandb"))
     assert result.status == "finished"
+
+
+def test_a_second_run_in_the_same_folder_fails_at_once_naming_the_first(tmp_path):
+    import os
+
+    with protocol.run_lock(tmp_path):
+        with pytest.raises(RuntimeError, match=f"is in use by process {os.getpid()}"):
+            _run(tmp_path)
+    assert not (tmp_path / "result.json").exists()
+    _run(tmp_path, config=replace(TINY, total_steps=100))  # free again once the holder is done
