@@ -914,7 +914,9 @@ def run(
                 dir=str(out),
                 sync_tensorboard=True,
             )
-        writer = _summary_writer(out / "tb", purge_step=model.num_timesteps if resumed else None)
+        # Events after the checkpoint belong to the lost segment: drop them (everything, when
+        # starting over), so the logs hold each step once, as result.json does.
+        writer = _summary_writer(out / "tb", purge_step=model.num_timesteps + 1 if resumed else 0)
         if writer is not None and resumed is None:
             table = "\n".join(f"|{k}|{v}|" for k, v in hyperparameters.items())
             writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")

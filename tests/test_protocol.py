@@ -355,3 +355,18 @@ def test_a_second_run_in_the_same_folder_fails_at_once_naming_the_first(tmp_path
             _run(tmp_path)
     assert not (tmp_path / "result.json").exists()
     _run(tmp_path, config=replace(TINY, total_steps=100))  # free again once the holder is done
+
+
+def test_tensorboard_holds_each_evaluation_once_after_kills_and_resumes(tmp_path):
+    accumulator = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
+    with pytest.raises(Crash):
+        _run(tmp_path, on_step=crash_at(150))
+    with pytest.raises(Crash):
+        _run(tmp_path, on_step=crash_at(180))  # killed again after resuming at 100
+    result = _run(tmp_path)
+    events = accumulator.EventAccumulator(str(tmp_path / "tb"))
+    events.Reload()
+    steps = [e.step for e in events.Scalars("charts/eval_score")]
+    assert steps == [p.step for p in result.curve] == [0, 100, 200]
+    episodes = [e.step for e in events.Scalars("charts/episodic_return")]
+    assert episodes == sorted(set(episodes))  # no training episode logged twice
