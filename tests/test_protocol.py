@@ -358,11 +358,17 @@ def test_a_second_run_in_the_same_folder_fails_at_once_naming_the_first(tmp_path
 
 
 def test_tensorboard_holds_each_evaluation_once_after_kills_and_resumes(tmp_path):
+    import time
+
     accumulator = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
+    # TensorBoard orders a folder's event files by name, which starts with the writer's start
+    # time in seconds: segments a second apart, as restarted processes are.
     with pytest.raises(Crash):
         _run(tmp_path, on_step=crash_at(150))
+    time.sleep(1.1)
     with pytest.raises(Crash):
         _run(tmp_path, on_step=crash_at(180))  # killed again after resuming at 100
+    time.sleep(1.1)
     result = _run(tmp_path)
     events = accumulator.EventAccumulator(str(tmp_path / "tb"))
     events.Reload()
