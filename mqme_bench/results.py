@@ -629,7 +629,7 @@ def write_result(result: Result, path: str | os.PathLike, overwrite: bool = Fals
             f.write(json.dumps(data, indent=2, allow_nan=False) + "\n")
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; results are for colleagues to read
+        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes 0600; results are for colleagues to read
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -637,7 +637,7 @@ def write_result(result: Result, path: str | os.PathLike, overwrite: bool = Fals
     return path
 
 
-def _umask() -> int:
+def current_umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask

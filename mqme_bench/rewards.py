@@ -44,6 +44,8 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
+from mqme_bench.results import current_umask
+
 FORMAT: Final = "mqme-reward"
 FORMAT_VERSION: Final = "1"
 KINDS: Final = ("distance_to_goal", "scalar", "probability", "reference")
@@ -66,6 +68,18 @@ def _checksum(model: Any) -> str:
     digest = hashlib.sha256(model.SerializeToString(deterministic=True)).hexdigest()
     entry.value = kept
     return digest
+
+
+def _strip_trace(model: Any) -> None:
+    """Drop the exporter's per-node metadata (Python stack traces with the learning machine's absolute paths).
+
+    They would leak local paths and make the same weights give different bytes on another checkout.
+    """
+    for node in [*model.graph.node, *(n for f in model.functions for n in f.node)]:
+        del node.metadata_props[:]
+    for info in [*model.graph.input, *model.graph.output, *model.graph.value_info, *model.graph.initializer]:
+        if hasattr(info, "metadata_props"):
+            del info.metadata_props[:]
 
 
 def save_reward(
@@ -107,6 +121,7 @@ def save_reward(
             verbose=False,
         )
     model = program.model_proto
+    _strip_trace(model)
     meta = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
@@ -130,7 +145,7 @@ def save_reward(
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
+        os.chmod(tmp, 0o666 & ~current_umask())
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -144,11 +159,6 @@ def save_reward(
         raise ValueError(f"the exported reward disagrees with the module (max diff {np.abs(got - want).max():.3g})")
     return hashlib.sha256(data).hexdigest()
 
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 @dataclass(frozen=True)

@@ -130,3 +130,13 @@ def tiny_episodes():
     from conftest import play_up
 
     return [play_up("longstick", seed, k, split="test") for k, seed in enumerate(range(3))]
+
+
+def test_an_artefact_holds_no_paths_of_the_machine_that_saved_it(saved, tmp_path):
+    """Same weights, same bytes on any checkout: the exporter's per-node stack traces are dropped."""
+    module, path, sha = saved
+    data = path.read_bytes()
+    assert __file__.encode() not in data and b"stack_trace" not in data
+    again = tmp_path / "elsewhere" / "reward.onnx"
+    assert save_reward(module, again, frame_size=SIZE, method="toy", kind="distance_to_goal",
+                       params={"kappa": 1.0}) == sha  # fmt: skip
