@@ -207,6 +207,27 @@ def _reward_metrics(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from mqme_bench import sweep
+
+    cells = sweep.grid(sweep.parse_methods(args.methods), sweep.parse_holdout(args.holdout),
+                       sweep.parse_seeds(args.seeds), args.config, args.method_args)  # fmt: skip
+    if args.jobs is not None and args.jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+    outcomes = sweep.sweep(
+        cells, submissions=args.submissions, runs=args.runs, repo=args.repo, backend=args.backend, jobs=args.jobs,
+        address=args.address, reuse_rewards=args.reuse_rewards,
+        on_filed=sweep.git_committer(args.submissions) if args.commit else None,
+    )  # fmt: skip
+    counts = {s: sum(o.status == s for o in outcomes) for s in ("done", "skipped", "failed")}
+    print(f"sweep of {len(cells)} runs: {counts['done']} ran, {counts['skipped']} already filed, "
+          f"{counts['failed']} failed; submissions in {args.submissions}")  # fmt: skip
+    for o in outcomes:
+        if o.status == "failed":
+            print(f"  FAILED {o.cell.name}:\n    " + "\n    ".join(o.note.splitlines()[-8:]))
+    return 1 if counts["failed"] else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mqme-bench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -262,6 +283,31 @@ def build_parser() -> argparse.ArgumentParser:
     rm.add_argument("--dataset", default="mqme-sweep-v0", help="whose test split to score on")
     rm.add_argument("--json", action="store_true", help="print the metrics as JSON")
     rm.set_defaults(func=_reward_metrics)
+
+    from mqme_bench.leaderboard.submission import SUBMISSIONS_DIR
+
+    sw = sub.add_parser("sweep", help="run methods x held-out embodiments x seeds; file each run as a submission")
+    sw.add_argument("--methods", default="gt_sac", help="comma-separated method names, or all (see mqme_bench.sweep)")
+    sw.add_argument("--seeds", default="0-4", help="e.g. 0-4, 0,3 or 0-2,7")
+    sw.add_argument("--holdout", default="mediumstick", help="held-out embodiment(s), comma-separated, or all")
+    sw.add_argument("--config", choices=("quick", "paper"), default="quick")
+    sw.add_argument("--backend", choices=("local", "ray"), default="local")
+    sw.add_argument("--address", default=None, help="Ray cluster address (--backend ray; default: a local Ray)")
+    sw.add_argument("--jobs", type=int, default=None, help="runs at once on the local backend (default: one per core)")
+    sw.add_argument("--submissions", type=Path, default=SUBMISSIONS_DIR, help="where finished runs are filed")
+    sw.add_argument("--runs", type=Path, default=Path("runs"), help="run folders (checkpoints; resumed on rerun)")
+    sw.add_argument("--repo", type=Path, default=Path("."), help="the checkout holding algorithms/")
+    sw.add_argument(
+        "--reuse-rewards",
+        type=Path,
+        default=None,
+        help="start learned cells from rewards in DIR/<method>/<embodiment>/<config>/seed<k>/",
+    )
+    sw.add_argument("--method-args", nargs=argparse.REMAINDER, default=[],
+                    help="everything after it goes to every method file (not the random policy), "
+                         "e.g. --method-args --protocol.total-steps 2000")  # fmt: skip
+    sw.add_argument("--commit", action="store_true", help="(maintainers) git-commit each filed run on its own")
+    sw.set_defaults(func=_sweep)
     return parser
 
 

@@ -1,0 +1,1 @@
+"""The leaderboard: submission folders (``submission``), their statistics (``stats``), the table (``build``)."""

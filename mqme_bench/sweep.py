@@ -1,0 +1,333 @@
+"""Sweeps: run methods x held-out embodiments x seeds, resumably, and file each finished run as a submission.
+
+A sweep is a grid of cells ``(method, held-out embodiment, seed)``. Each cell runs its method
+file (``algorithms/<file>.py``, the same command a user types, ``--stage all``) in its own
+process with one torch thread, in the method's default run folder
+``<runs>/<method>__<embodiment>__<config>__seed<k>``, so that
+
+* a cell whose submission already holds a finished result is skipped (the grid continues
+  where the files on disk stop);
+* a killed cell resumes from its run folder's checkpoints when the sweep runs again;
+* a failed cell is retried once (resuming), then reported with the end of its stderr.
+
+Each finished cell is copied into its submission folder
+``<submissions>/<method>__<embodiment>__<config>/seed<k>/`` (``result.json``, plus the reward
+artefact ``reward.onnx`` of a learned reward) beside the folder's ``manifest.json``, the layout
+``mqme-bench leaderboard validate`` checks (``mqme_bench.leaderboard.submission``).
+
+Backends: ``"local"`` (a pool of worker processes, ``jobs`` at once, default one per core) and
+``"ray"`` (one Ray task per cell, ``num_cpus=1``; ``address=None`` starts a local Ray, which
+behaves as a cluster does). On a cluster the checkout and the run folders must be on a
+filesystem every node sees; the finished files come back to the driver, which writes the
+submissions.
+
+    mqme-bench sweep --methods gt_sac,xirl,xrlhf --seeds 0-4 --holdout mediumstick --config quick
+    mqme-bench sweep --methods random,gt_sac --holdout all --jobs 2
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Final, Literal
+
+from mqme_bench.envs.embodiments import EMBODIMENTS
+from mqme_bench.leaderboard import submission
+from mqme_bench.results import ResultsError, read_result
+
+Backend = Literal["local", "ray"]
+RUNS_DIR: Final = Path("runs")
+ALGORITHMS_DIR: Final = Path("algorithms")
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """How to run one method: its file under ``algorithms/``, the arguments that select it, whether it learns a reward.
+
+    ``reward`` is ``"learned"`` (a reward stage then an RL stage, an artefact per seed),
+    ``"ground_truth"`` or ``"none"`` (the random policy, which takes no protocol flags).
+    """
+
+    file: str
+    args: tuple[str, ...] = ()
+    reward: Literal["learned", "ground_truth", "none"] = "learned"
+
+
+METHODS: Final[dict[str, MethodSpec]] = {
+    "random": MethodSpec("random_policy.py", reward="none"),
+    "gt_sac": MethodSpec("gt_sac.py", reward="ground_truth"),
+    "xirl": MethodSpec("xirl.py", ("--data", "expert")),
+    "xirl_mixed": MethodSpec("xirl.py", ("--data", "mqme")),
+    "goal_classifier": MethodSpec("goal_classifier.py"),
+    "xrlhf": MethodSpec("xrlhf.py"),
+    "xprefs": MethodSpec("xprefs.py"),
+    "xtriplets": MethodSpec("xtriplets.py"),
+    "xirl_buckets": MethodSpec("xirl_buckets.py"),
+    # Null rows (algorithms/null_rewards.py, algorithms/pixel_distance.py): rewards without learning
+    "pixel_distance": MethodSpec("pixel_distance.py"),
+    "nearest_goal": MethodSpec("null_rewards.py", ("--kind", "nearest_goal")),
+    "untrained_distance": MethodSpec("null_rewards.py", ("--kind", "untrained_distance")),
+    "untrained_scalar": MethodSpec("null_rewards.py", ("--kind", "untrained_scalar")),
+}
+"""Every method the benchmark ships, by the name its results carry."""
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,3"`` -> [0, 3]; ``"0-2,7"`` -> [0, 1, 2, 7] (``ValueError`` otherwise)."""
+    out: list[int] = []
+    try:
+        for part in text.split(","):
+            lo, dash, hi = part.strip().partition("-")
+            first, last = int(lo), int(hi) if dash else int(lo)
+            if first < 0 or last < first:
+                raise ValueError
+            out += range(first, last + 1)
+    except ValueError:
+        raise ValueError(f"--seeds {text!r}: give seeds as 0-4, 0,3 or 0-2,7 (non-negative, increasing)") from None
+    if len(set(out)) != len(out):
+        raise ValueError(f"--seeds {text!r} names a seed twice")
+    return out
+
+
+def parse_methods(text: str) -> list[str]:
+    """``"gt_sac,xrlhf"`` -> the names, checked against ``METHODS``; ``"all"``: every method but the null rows."""
+    if text == "all":
+        return [m for m in METHODS if m not in ("pixel_distance", "nearest_goal", "untrained_distance",
+                                                   "untrained_scalar")]  # fmt: skip
+    names = [m.strip() for m in text.split(",") if m.strip()]
+    unknown = [m for m in names if m not in METHODS]
+    if unknown or not names:
+        raise ValueError(f"--methods: unknown {unknown or text!r}; choose from {', '.join(METHODS)} (or all)")
+    return list(dict.fromkeys(names))
+
+
+def parse_holdout(text: str) -> list[str]:
+    """``"mediumstick"`` -> [it]; ``"all"`` -> the four embodiments (leave-one-embodiment-out); commas allowed."""
+    if text == "all":
+        return list(EMBODIMENTS)
+    names = [e.strip() for e in text.split(",") if e.strip()]
+    unknown = [e for e in names if e not in EMBODIMENTS]
+    if unknown or not names:
+        raise ValueError(f"--holdout: unknown {unknown or text!r}; choose from {', '.join(EMBODIMENTS)} or all")
+    return names
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of the grid."""
+
+    method: str
+    embodiment: str
+    seed: int
+    config: str
+    extra: tuple[str, ...] = ()
+    """more flags for the method file (not the random policy): ``--protocol.total-steps 2000``, ``--iterations 3``"""
+
+    @property
+    def label(self) -> str:
+        """The config's name in the results: ``config``, or ``<config>-custom`` when ``extra`` sets a protocol flag."""
+        custom = any(a.startswith("--protocol.") for a in self.extra) and METHODS[self.method].reward != "none"
+        return f"{self.config}-custom" if custom else self.config
+
+    @property
+    def name(self) -> str:
+        """``<method>__<embodiment>__<config label>__seed<k>``: the run folder's name."""
+        return f"{self.method}__{self.embodiment}__{self.label}__seed{self.seed}"
+
+    def command(self, seed: str | None = None) -> list[str]:
+        """The command line a user types to run this cell (``seed`` replaces the seed, e.g. ``"{seed}"``)."""
+        spec = METHODS[self.method]
+        extra = self.extra if spec.reward != "none" else ()
+        return [
+            "python", f"{ALGORITHMS_DIR}/{spec.file}", *spec.args, "--config", self.config,
+            "--embodiment", self.embodiment, "--seed", str(self.seed) if seed is None else seed, *extra,
+        ]  # fmt: skip
+
+    def files(self) -> tuple[str, ...]:
+        """The files a finished run hands to its submission."""
+        if METHODS[self.method].reward == "learned":
+            return (submission.RESULT_FILE, submission.ARTEFACT_FILE)
+        return (submission.RESULT_FILE,)
+
+
+def grid(
+    methods: Sequence[str], holdouts: Sequence[str], seeds: Sequence[int], config: str, extra: Sequence[str] = ()
+) -> list[Cell]:
+    """The cells in the order they run: method by method (so rows complete early), then embodiment, then seed."""
+    return [Cell(m, e, s, config, tuple(extra)) for m in methods for e in holdouts for s in seeds]
+
+
+@dataclass
+class Outcome:
+    """What running one cell gave: ``status`` ``"done"`` / ``"skipped"`` / ``"failed"``, its files, a note."""
+
+    cell: Cell
+    status: Literal["done", "skipped", "failed"]
+    files: dict[str, bytes] = field(default_factory=dict)
+    note: str = ""
+    seconds: float = 0.0
+
+
+def _finished(path: Path) -> bool:
+    try:
+        result = read_result(path)
+    except (OSError, ResultsError):
+        return False
+    return result.status == "finished" and result.stage == "rl"
+
+
+def run_cell(cell: Cell, repo: str, runs: str, retries: int = 1) -> Outcome:
+    """Run ``cell`` in ``repo`` (its method file, run folder ``runs/<cell.name>``); retry a failure ``retries`` times.
+
+    Runs in a worker (a local thread or a Ray task): everything it needs is in its arguments,
+    and what it produces comes back in the ``Outcome`` (the finished files' bytes).
+    """
+    started = time.perf_counter()
+    out = Path(runs) / cell.name
+    spec = METHODS[cell.method]
+    argv = [sys.executable, *cell.command()[1:], "--out-dir", str(out)]
+    if spec.reward != "none":
+        argv += ["--no-progress", "--torch-threads", "1"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
+    note = ""
+    for attempt in range(1 + retries):
+        if _finished(out / submission.RESULT_FILE):
+            break
+        done = subprocess.run(argv, cwd=repo, env=env, capture_output=True, text=True)
+        if done.returncode == 0:
+            break
+        note = f"attempt {attempt + 1} failed (exit {done.returncode}): {done.stderr.strip()[-1500:]}"
+    if not _finished(out / submission.RESULT_FILE):
+        return Outcome(cell, "failed", note=note or "no finished result", seconds=time.perf_counter() - started)
+    files = {name: (out / name).read_bytes() for name in cell.files()}
+    retried = " (after a retry)" if note else ""
+    return Outcome(cell, "done", files, note=f"finished{retried}", seconds=time.perf_counter() - started)
+
+
+def _local(cells: Sequence[Cell], repo: Path, runs: Path, jobs: int) -> Iterable[Outcome]:
+    with ThreadPoolExecutor(jobs) as pool:  # each thread waits on one method process
+        futures = [pool.submit(run_cell, c, str(repo), str(runs)) for c in cells]
+        for future in as_completed(futures):
+            yield future.result()
+
+
+def _ray(cells: Sequence[Cell], repo: Path, runs: Path, address: str | None) -> Iterable[Outcome]:
+    try:
+        import ray
+    except ImportError as err:
+        raise RuntimeError("--backend ray needs Ray: pip install 'mqme-bench[ray]'") from err
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(run_cell)
+        pending = [task.remote(c, str(repo), str(runs)) for c in cells]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(ready[0])
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def sweep(
+    cells: Sequence[Cell],
+    *,
+    submissions: str | os.PathLike = submission.SUBMISSIONS_DIR,
+    runs: str | os.PathLike = RUNS_DIR,
+    repo: str | os.PathLike = ".",
+    backend: Backend = "local",
+    jobs: int | None = None,
+    address: str | None = None,
+    reuse_rewards: str | os.PathLike | None = None,
+    on_filed: Callable[[Cell, list[Path]], None] | None = None,
+    progress: bool = True,
+) -> list[Outcome]:
+    """Run ``cells`` not yet in ``submissions``; file each finished one there; return every cell's outcome.
+
+    ``repo`` is the checkout holding ``algorithms/`` (the method files run from it);
+    ``reuse_rewards`` a folder laid out as ``<method>/<embodiment>/<config>/seed<k>/`` holding
+    ``reward.json`` and ``reward.onnx`` (the reward-quality grid, ``leaderboard/results``): a
+    learned cell whose run folder has no reward yet starts from that one instead of relearning
+    it. ``on_filed(cell, paths)`` is called after each cell is filed (to commit it, say).
+    """
+    from tqdm import tqdm
+
+    repo, runs, root = Path(repo).resolve(), Path(runs), Path(submissions)
+    if not (repo / ALGORITHMS_DIR).is_dir():
+        raise ValueError(f"{repo} has no {ALGORITHMS_DIR}/ folder: run the sweep from a mqme-bench checkout")
+    runs = runs if runs.is_absolute() else repo / runs
+    outcomes: list[Outcome] = []
+    todo: list[Cell] = []
+    for cell in cells:
+        if submission.seed_finished(root, cell.method, cell.embodiment, cell.label, cell.seed):
+            outcomes.append(Outcome(cell, "skipped", note="already in its submission"))
+        else:
+            todo.append(cell)
+            if reuse_rewards is not None:
+                _seed_reward(cell, Path(reuse_rewards), runs / cell.name)
+    jobs = jobs or os.cpu_count() or 1
+    bar = tqdm(total=len(cells), initial=len(outcomes), desc="sweep", unit="run", disable=not progress)
+    bar.set_postfix(failed=0)
+    ran = _ray(todo, repo, runs, address) if backend == "ray" else _local(todo, repo, runs, jobs)
+    failed = 0
+    for outcome in ran:
+        outcomes.append(outcome)
+        if outcome.status == "done":
+            cell = outcome.cell
+            paths = submission.file_seed(root, cell.method, cell.embodiment, cell.label, cell.seed, outcome.files,
+                                         command=cell.command(seed="{seed}"), repo=repo)  # fmt: skip
+            if on_filed is not None:
+                on_filed(cell, paths)
+        else:
+            failed += 1
+            bar.write(f"{outcome.cell.name}: FAILED: {outcome.note}")
+        bar.update()
+        bar.set_postfix(failed=failed, last=f"{outcome.cell.name} {outcome.seconds / 60:.1f} min")
+    bar.close()
+    return outcomes
+
+
+def _seed_reward(cell: Cell, source: Path, out: Path) -> None:
+    if METHODS[cell.method].reward != "learned" or (out / "reward.json").exists():
+        return
+    cell_dir = source / cell.method / cell.embodiment / cell.label / f"seed{cell.seed}"
+    names = ("reward.json", submission.ARTEFACT_FILE)
+    if all((cell_dir / n).is_file() for n in names):
+        out.mkdir(parents=True, exist_ok=True)
+        for n in names:
+            shutil.copyfile(cell_dir / n, out / n)
+
+
+def git_committer(submissions: str | os.PathLike) -> Callable[[Cell, list[Path]], None]:
+    """An ``on_filed`` that commits each filed cell's files on their own (``git commit --only``).
+
+    The commit goes to the repository holding ``submissions`` (created if missing).
+    """
+    folder = Path(submissions).resolve()
+    folder.mkdir(parents=True, exist_ok=True)
+    top = subprocess.run(["git", "-C", str(folder), "rev-parse", "--show-toplevel"], capture_output=True, text=True)
+    if top.returncode != 0:
+        raise ValueError(f"--commit: {folder} is not inside a git repository")
+    repo = Path(top.stdout.strip())
+
+    def commit(cell: Cell, paths: list[Path]) -> None:
+        rel = [str(p.resolve().relative_to(repo)) for p in paths]
+        message = f"Leaderboard sweep: {cell.method} seed {cell.seed} ({cell.config}, held-out {cell.embodiment})"
+        for _ in range(60):  # another git process may hold the index for a moment
+            if subprocess.run(["git", "-C", str(repo), "add", "--", *rel], capture_output=True).returncode == 0:
+                done = subprocess.run(["git", "-C", str(repo), "commit", "-q", "-m", message, "--only", "--", *rel],
+                                      capture_output=True, text=True)  # fmt: skip
+                if done.returncode == 0:
+                    return
+            time.sleep(5)
+        print(f"could not commit {rel}", file=sys.stderr)
+
+    return commit
