@@ -217,7 +217,7 @@ def _sweep(args: argparse.Namespace) -> int:
     outcomes = sweep.sweep(
         cells, submissions=args.submissions, runs=args.runs, repo=args.repo, backend=args.backend, jobs=args.jobs,
         address=args.address, reuse_rewards=args.reuse_rewards,
-        on_filed=sweep.git_committer(args.submissions) if args.commit else None,
+        on_filed=sweep.after_filing(args.submissions, rebuild=args.rebuild, commit=args.commit),
     )  # fmt: skip
     counts = {s: sum(o.status == s for o in outcomes) for s in ("done", "skipped", "failed")}
     print(f"sweep of {len(cells)} runs: {counts['done']} ran, {counts['skipped']} already filed, "
@@ -226,6 +226,56 @@ def _sweep(args: argparse.Namespace) -> int:
         if o.status == "failed":
             print(f"  FAILED {o.cell.name}:\n    " + "\n    ".join(o.note.splitlines()[-8:]))
     return 1 if counts["failed"] else 0
+
+
+def _leaderboard_validate(args: argparse.Namespace) -> int:
+    from mqme_bench.leaderboard.submission import validate
+
+    for folder in args.folders:
+        sub = validate(folder, rescore=not args.no_rescore)
+        first = sub.first
+        print(f"{folder}: valid: {sub.method}, held-out {first.embodiment}, {first.config['name']} config, "
+              f"seeds {', '.join(map(str, sorted(sub.results)))}")  # fmt: skip
+    return 0
+
+
+def _leaderboard_schema(args: argparse.Namespace) -> int:
+    from mqme_bench.leaderboard.schema import schema_files
+
+    files = schema_files()
+    if args.out is None:
+        for name, text in files.items():
+            print(f"// {name}\n{text}")
+        return 0
+    args.out.mkdir(parents=True, exist_ok=True)
+    for name, text in files.items():
+        (args.out / name).write_text(text)
+        print(f"wrote {args.out / name}")
+    return 0
+
+
+def _leaderboard_submit(args: argparse.Namespace) -> int:
+    from mqme_bench.leaderboard.submission import pack
+
+    out = pack(args.folder, args.out)
+    print(f"{args.folder} is valid; packed as {out} ({out.stat().st_size / 1e6:.1f} MB): open a pull request "
+          f"that adds the folder under leaderboard/submissions/")  # fmt: skip
+    return 0
+
+
+def _leaderboard_build(args: argparse.Namespace) -> int:
+    from mqme_bench.leaderboard import build
+
+    if args.check:
+        differ = build.differences(args.submissions, args.out, rescore=args.rescore)
+        if differ:
+            print(f"{args.out} is not what build makes from {args.submissions}: " + ", ".join(differ))
+            return 1
+        print(f"{args.out} is exactly what build makes from {args.submissions}")
+        return 0
+    written = build.build(args.submissions, args.out, rescore=args.rescore)
+    print(f"built {len(written)} files in {args.out} from {args.submissions}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -306,8 +356,34 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--method-args", nargs=argparse.REMAINDER, default=[],
                     help="everything after it goes to every method file (not the random policy), "
                          "e.g. --method-args --protocol.total-steps 2000")  # fmt: skip
+    sw.add_argument(
+        "--rebuild",
+        type=Path,
+        default=None,
+        help="rebuild the leaderboard into this folder after each filed run (e.g. leaderboard)",
+    )
     sw.add_argument("--commit", action="store_true", help="(maintainers) git-commit each filed run on its own")
     sw.set_defaults(func=_sweep)
+
+    board = sub.add_parser("leaderboard", help="validate, pack and aggregate submissions; the JSON Schemas")
+    lb = board.add_subparsers(dest="leaderboard_command", required=True)
+    v = lb.add_parser("validate", help="check submission folders (schema, seeds, leakage, curves, rescored metrics)")
+    v.add_argument("folders", type=Path, nargs="+")
+    v.add_argument("--no-rescore", action="store_true", help="skip recomputing reward metrics from the artefacts")
+    v.set_defaults(func=_leaderboard_validate)
+    s = lb.add_parser("schema", help="print (or write) the JSON Schemas of results files and manifests")
+    s.add_argument("--out", type=Path, default=None, help="folder to write the .schema.json files into")
+    s.set_defaults(func=_leaderboard_schema)
+    p = lb.add_parser("submit", help="validate a submission folder and pack it as <folder>.tar.gz")
+    p.add_argument("folder", type=Path)
+    p.add_argument("--out", type=Path, default=None, help="the archive (default: beside the folder)")
+    p.set_defaults(func=_leaderboard_submit)
+    b = lb.add_parser("build", help="write leaderboard/README.md, index.html, scores.csv and plots/")
+    b.add_argument("--submissions", type=Path, default=SUBMISSIONS_DIR)
+    b.add_argument("--out", type=Path, default=Path("leaderboard"))
+    b.add_argument("--rescore", action="store_true", help="also recompute every artefact's reward metrics")
+    b.add_argument("--check", action="store_true", help="exit 1 if the files on disk differ from what build makes")
+    b.set_defaults(func=_leaderboard_build)
     return parser
 
 
@@ -317,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (DatasetError, ValueError) as err:
+    except (DatasetError, ValueError, RuntimeError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
 

@@ -160,7 +160,6 @@ def save_reward(
     return hashlib.sha256(data).hexdigest()
 
 
-
 @dataclass(frozen=True)
 class LoadedReward:
     """A reward artefact ready to run: ``reward(frames)`` with frames uint8 ``(N, S, S, 3)`` -> ``(N,)`` float64.

@@ -306,28 +306,49 @@ def _seed_reward(cell: Cell, source: Path, out: Path) -> None:
             shutil.copyfile(cell_dir / n, out / n)
 
 
-def git_committer(submissions: str | os.PathLike) -> Callable[[Cell, list[Path]], None]:
-    """An ``on_filed`` that commits each filed cell's files on their own (``git commit --only``).
+def after_filing(
+    submissions: str | os.PathLike, *, rebuild: str | os.PathLike | None = None, commit: bool = False
+) -> Callable[[Cell, list[Path]], None]:
+    """An ``on_filed``: rebuild the leaderboard into ``rebuild`` and/or git-commit the cell's files (and the rebuild).
 
-    The commit goes to the repository holding ``submissions`` (created if missing).
+    The commit (``git commit --only`` those paths, so nothing else staged goes with it) is made in
+    the repository holding ``submissions``; a build that fails (an invalid submission) is reported
+    and the cell is still committed.
     """
     folder = Path(submissions).resolve()
     folder.mkdir(parents=True, exist_ok=True)
-    top = subprocess.run(["git", "-C", str(folder), "rev-parse", "--show-toplevel"], capture_output=True, text=True)
-    if top.returncode != 0:
-        raise ValueError(f"--commit: {folder} is not inside a git repository")
-    repo = Path(top.stdout.strip())
+    repo = None
+    if commit:
+        top = subprocess.run(["git", "-C", str(folder), "rev-parse", "--show-toplevel"], capture_output=True, text=True)
+        if top.returncode != 0:
+            raise ValueError(f"--commit: {folder} is not inside a git repository")
+        repo = Path(top.stdout.strip())
 
-    def commit(cell: Cell, paths: list[Path]) -> None:
-        rel = [str(p.resolve().relative_to(repo)) for p in paths]
-        message = f"Leaderboard sweep: {cell.method} seed {cell.seed} ({cell.config}, held-out {cell.embodiment})"
-        for _ in range(60):  # another git process may hold the index for a moment
-            if subprocess.run(["git", "-C", str(repo), "add", "--", *rel], capture_output=True).returncode == 0:
-                done = subprocess.run(["git", "-C", str(repo), "commit", "-q", "-m", message, "--only", "--", *rel],
-                                      capture_output=True, text=True)  # fmt: skip
-                if done.returncode == 0:
-                    return
-            time.sleep(5)
-        print(f"could not commit {rel}", file=sys.stderr)
+    def hook(cell: Cell, paths: list[Path]) -> None:
+        paths = list(paths)
+        if rebuild is not None:
+            from mqme_bench.leaderboard import build
 
-    return commit
+            out = Path(rebuild)
+            try:
+                build.build(folder, out)
+                paths += [out / "README.md", out / "index.html", out / "scores.csv", out / "plots"]
+            except ValueError as err:
+                print(f"leaderboard not rebuilt: {err}", file=sys.stderr)
+        if repo is not None:
+            message = f"Leaderboard sweep: {cell.method} seed {cell.seed} ({cell.label}, held-out {cell.embodiment})"
+            _commit(repo, paths, message)
+
+    return hook
+
+
+def _commit(repo: Path, paths: list[Path], message: str) -> None:
+    rel = [str(p.resolve().relative_to(repo)) for p in paths]
+    for _ in range(60):  # another git process may hold the index for a moment
+        if subprocess.run(["git", "-C", str(repo), "add", "-A", "--", *rel], capture_output=True).returncode == 0:
+            done = subprocess.run(["git", "-C", str(repo), "commit", "-q", "-m", message, "--only", "--", *rel],
+                                  capture_output=True, text=True)  # fmt: skip
+            if done.returncode == 0:
+                return
+        time.sleep(5)
+    print(f"could not commit {rel}", file=sys.stderr)
