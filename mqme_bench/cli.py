@@ -354,7 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="start learned cells from rewards in DIR/<method>/<embodiment>/<config>/seed<k>/",
     )
     sw.add_argument("--method-args", nargs=argparse.REMAINDER, default=[],
-                    help="everything after it goes to every method file (not the random policy), "
+                    help="everything after it goes to every method file, "
                          "e.g. --method-args --protocol.total-steps 2000")  # fmt: skip
     sw.add_argument(
         "--rebuild",

@@ -128,12 +128,12 @@ class Cell:
     seed: int
     config: str
     extra: tuple[str, ...] = ()
-    """more flags for the method file (not the random policy): ``--protocol.total-steps 2000``, ``--iterations 3``"""
+    """more flags for the method file: ``--protocol.total-steps 2000``, ``--iterations 3``"""
 
     @property
     def label(self) -> str:
         """The config's name in the results: ``config``, or ``<config>-custom`` when ``extra`` sets a protocol flag."""
-        custom = any(a.startswith("--protocol.") for a in self.extra) and METHODS[self.method].reward != "none"
+        custom = any(a.startswith("--protocol.") for a in self.extra)
         return f"{self.config}-custom" if custom else self.config
 
     @property
@@ -144,10 +144,9 @@ class Cell:
     def command(self, seed: str | None = None) -> list[str]:
         """The command line a user types to run this cell (``seed`` replaces the seed, e.g. ``"{seed}"``)."""
         spec = METHODS[self.method]
-        extra = self.extra if spec.reward != "none" else ()
         return [
             "python", f"{ALGORITHMS_DIR}/{spec.file}", *spec.args, "--config", self.config,
-            "--embodiment", self.embodiment, "--seed", str(self.seed) if seed is None else seed, *extra,
+            "--embodiment", self.embodiment, "--seed", str(self.seed) if seed is None else seed, *self.extra,
         ]  # fmt: skip
 
     def files(self) -> tuple[str, ...]:
@@ -191,10 +190,7 @@ def run_cell(cell: Cell, repo: str, runs: str, retries: int = 1) -> Outcome:
     """
     started = time.perf_counter()
     out = Path(runs) / cell.name
-    spec = METHODS[cell.method]
-    argv = [sys.executable, *cell.command()[1:], "--out-dir", str(out)]
-    if spec.reward != "none":
-        argv += ["--no-progress", "--torch-threads", "1"]
+    argv = [sys.executable, *cell.command()[1:], "--out-dir", str(out), "--no-progress", "--torch-threads", "1"]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
     note = ""
     for attempt in range(1 + retries):

@@ -231,7 +231,9 @@ def plot_group(group: Group) -> dict[str, bytes]:
     for i in range(n):
         for j in range(n):
             if i != j:
-                ax.text(j, i, f"{matrix[i, j]:.2f}", ha="center", va="center", fontsize=7)
+                dark = abs(matrix[i, j] - 0.5) > 0.3
+                ax.text(j, i, f"{matrix[i, j]:.2f}", ha="center", va="center", fontsize=7,
+                        color="white" if dark else "black")  # fmt: skip
     names = [r.method for r in rows]
     ax.set_xticks(range(n), names, rotation=45, ha="right", fontsize=8)
     ax.set_yticks(range(n), names, fontsize=8)

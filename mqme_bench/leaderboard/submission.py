@@ -447,14 +447,14 @@ def validate(folder: str | os.PathLike, *, rescore: bool = True, seeds: int = SE
     if len(seed_dirs) != seeds or len(distinct) != len(seed_dirs):
         problems.add(folder, f"holds {len(distinct)} distinct seeds in {len(seed_dirs)} seed folders; "
                              f"a submission has {seeds} distinct seeds")  # fmt: skip
-    for what, key in (("protocol config", lambda r: json.dumps(r.config, sort_keys=True)),
-                      ("held-out embodiment", lambda r: r.embodiment),
-                      ("dataset versions", lambda r: json.dumps(sorted((d.id, d.role) for d in r.datasets))),
-                      ("method", lambda r: r.method)):  # fmt: skip
+    for what, key in (("protocol configs", lambda r: json.dumps(r.config, sort_keys=True)),
+                      ("held-out embodiments", lambda r: r.embodiment),
+                      ("sets of dataset versions", lambda r: json.dumps(sorted((d.id, d.role) for d in r.datasets))),
+                      ("methods", lambda r: r.method)):  # fmt: skip
         values = {key(r) for r in found.values()}
         if len(values) > 1:
             by_seed = ", ".join(f"seed{s}: {_short(key(r))}" for s, r in sorted(found.items()))
-            problems.add(folder, f"mixes {len(values)} {what}s ({by_seed}); a submission is one {what}")
+            problems.add(folder, f"mixes {len(values)} {what} ({by_seed}); a submission holds one")
     if problems.items:
         raise SubmissionError(folder, problems.items)
     assert manifest is not None
@@ -476,7 +476,7 @@ def pack(folder: str | os.PathLike, out: str | os.PathLike | None = None, *, res
     try:
         import gzip
 
-        with open(tmp, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as gz, \
+        with open(tmp, "wb") as raw, gzip.GzipFile(filename="", fileobj=raw, mode="wb", mtime=0) as gz, \
                 tarfile.open(fileobj=gz, mode="w", format=tarfile.PAX_FORMAT) as tar:  # fmt: skip
             for path in files:
                 info = tarfile.TarInfo(f"{folder.name}/{path.relative_to(folder).as_posix()}")

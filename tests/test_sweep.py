@@ -1,0 +1,83 @@
+"""The sweep: finished runs are skipped, a killed run resumes from its checkpoint, and the Ray backend runs a grid."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from mqme_bench import sweep
+from mqme_bench.leaderboard.submission import validate
+from mqme_bench.results import read_result
+
+ROOT = Path(__file__).resolve().parent.parent
+TINY = (
+    "--protocol.learning-starts", "50", "--protocol.batch-size", "16", "--protocol.hidden-sizes", "16", "16",
+    "--protocol.eval-episodes", "2",
+)  # fmt: skip
+
+
+def _short(total: int, every: int) -> tuple[str, ...]:
+    return (*TINY, "--protocol.total-steps", str(total), "--protocol.eval-every", str(every),
+            "--protocol.checkpoint-every", str(every))  # fmt: skip
+
+
+def test_the_grid_runs_method_by_method_and_reads_its_arguments():
+    assert sweep.parse_seeds("0-2,7") == [0, 1, 2, 7]
+    assert sweep.parse_holdout("all") == ["gripper", "shortstick", "mediumstick", "longstick"]
+    cells = sweep.grid(["gt_sac", "xrlhf"], ["longstick"], [0, 1], "quick")
+    assert [(c.method, c.seed) for c in cells] == [("gt_sac", 0), ("gt_sac", 1), ("xrlhf", 0), ("xrlhf", 1)]
+    assert cells[2].command() == ["python", "algorithms/xrlhf.py", "--config", "quick", "--embodiment",
+                                  "longstick", "--seed", "0"]  # fmt: skip
+    for bad, call in (("3-1", sweep.parse_seeds), ("0,0", sweep.parse_seeds), ("x", sweep.parse_seeds),
+                      ("sac", sweep.parse_methods), ("arm", sweep.parse_holdout)):  # fmt: skip
+        with pytest.raises(ValueError, match="--"):
+            call(bad)
+
+
+def test_finished_runs_are_skipped_and_a_failure_is_retried_once_then_reported(tmp_path):
+    common = {"submissions": tmp_path / "subs", "runs": tmp_path / "runs", "repo": ROOT, "progress": False}
+    cells = sweep.grid(["gt_sac"], ["longstick"], [0], "quick", _short(100, 50))
+    assert [o.status for o in sweep.sweep(cells, **common)] == ["done"]
+    before = (tmp_path / "subs" / "gt_sac__longstick__quick-custom" / "seed0" / "result.json").read_bytes()
+    again = sweep.sweep(cells, **common)
+    assert [o.status for o in again] == ["skipped"]
+    assert (tmp_path / "subs" / "gt_sac__longstick__quick-custom" / "seed0" / "result.json").read_bytes() == before
+    bad = sweep.grid(["gt_sac"], ["longstick"], [1], "quick", (*_short(100, 50), "--no-such-flag"))
+    outcome = sweep.sweep(bad, **common)[0]
+    assert outcome.status == "failed" and "attempt 2 failed" in outcome.note and "no-such-flag" in outcome.note
+
+
+def test_a_killed_sweep_resumes_its_run_from_the_checkpoint(tmp_path):
+    subs, runs = tmp_path / "subs", tmp_path / "runs"
+    args = ["--methods", "gt_sac", "--seeds", "0", "--holdout", "longstick", "--submissions", str(subs),
+            "--runs", str(runs), "--repo", str(ROOT), "--method-args", *_short(300, 100)]  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-m", "mqme_bench.cli", "sweep", *args], cwd=ROOT,
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    checkpoints = runs / "gt_sac__longstick__quick-custom__seed0" / "checkpoints"
+    deadline = time.monotonic() + 300
+    while not any(checkpoints.glob("step-*")) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its method process, mid-run
+    proc.wait()
+    assert any(checkpoints.glob("step-*")), "no checkpoint was written before the kill"
+    assert not (subs / "gt_sac__longstick__quick-custom" / "seed0").exists()
+    cells = sweep.grid(["gt_sac"], ["longstick"], [0], "quick", _short(300, 100))
+    assert [o.status for o in sweep.sweep(cells, submissions=subs, runs=runs, repo=ROOT, progress=False)] == ["done"]
+    result = read_result(subs / "gt_sac__longstick__quick-custom" / "seed0" / "result.json")
+    assert result.status == "finished" and result.resumed_at and [p.step for p in result.curve][-1] == 300
+
+
+def test_the_ray_backend_runs_a_two_run_grid_on_a_local_ray(tmp_path):
+    pytest.importorskip("ray")
+    cells = sweep.grid(["gt_sac"], ["longstick"], [0, 1], "quick", _short(100, 50))
+    outcomes = sweep.sweep(cells, submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=ROOT,
+                           backend="ray", progress=False)  # fmt: skip
+    assert sorted(o.status for o in outcomes) == ["done", "done"], [o.note for o in outcomes]
+    sub = validate(tmp_path / "subs" / "gt_sac__longstick__quick-custom", seeds=2)
+    assert sorted(sub.results) == [0, 1]
