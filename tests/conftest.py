@@ -1,18 +1,24 @@
-"""Shared fixtures: the registered env ids and short seeded rollouts."""
+"""Shared fixtures: the registered env ids, short seeded rollouts, and a tiny leaderboard made by the sweep."""
 
 from __future__ import annotations
 
+import json
+import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from filelock import FileLock
 
 import mqme_bench
+from mqme_bench import sweep
 from mqme_bench.data import Episode
 
 DATA = Path(__file__).parent / "data"
 TINY_ID = "mqme-tiny-v0"
+ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(params=mqme_bench.ENV_IDS)
@@ -59,3 +65,47 @@ def play_up(embodiment: str, seed: int, episode_id: int, split: str = "train") -
         seed=seed,
         policy="drive-up",
     )
+
+
+TINY_SAC = (
+    "--protocol.total-steps", "100", "--protocol.learning-starts", "50", "--protocol.batch-size", "16",
+    "--protocol.hidden-sizes", "16", "16", "--protocol.eval-every", "50", "--protocol.eval-episodes", "2",
+    "--protocol.checkpoint-every", "50",
+)  # fmt: skip
+TINY_REWARD = ("--iterations", "2", "--n-pairs", "20")
+HELD_OUT = "longstick"
+
+
+@pytest.fixture(scope="session")
+def tiny_board(tmp_path_factory: pytest.TempPathFactory, worker_id: str) -> Path:
+    """Real submissions of random, gt_sac and xrlhf (5 seeds, a 100-step protocol), made once by the sweep."""
+    base = tmp_path_factory.getbasetemp()
+    root = (base if worker_id == "master" else base.parent) / "tiny-board"  # one per session, shared by workers
+    with FileLock(str(root) + ".lock"):
+        if not (root / "done").exists():
+            shutil.rmtree(root, ignore_errors=True)
+            common = {"submissions": root / "submissions", "runs": root / "runs", "repo": ROOT, "jobs": 2,
+                      "progress": False}  # fmt: skip
+            seeds = range(5)
+            for methods, extra in ((["random", "gt_sac"], TINY_SAC), (["xrlhf"], TINY_SAC + TINY_REWARD)):
+                cells = sweep.grid(methods, [HELD_OUT], seeds, "quick", extra)
+                outcomes = sweep.sweep(cells, **common)
+                assert all(o.status == "done" for o in outcomes), [o.note for o in outcomes]
+            (root / "done").touch()
+    return root / "submissions"
+
+
+def edit(path: Path, change: Callable[[dict], object]) -> None:
+    data = json.loads(path.read_text())
+    change(data)
+    path.write_text(json.dumps(data, indent=2))
+
+
+def set_scores(sub: Path, scores: list[float]) -> None:
+    for seed, score in enumerate(scores):
+
+        def change(d: dict, score: float = score) -> None:
+            d["curve"][-1]["eval_score"] = score
+            d["final"] = d["curve"][-1]
+
+        edit(sub / f"seed{seed}/result.json", change)

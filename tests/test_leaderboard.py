@@ -7,44 +7,18 @@ import os
 import pickle
 import shutil
 import subprocess
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
-from filelock import FileLock
+from conftest import edit, set_scores
 
-from mqme_bench import sweep
 from mqme_bench.leaderboard import build, stats
 from mqme_bench.leaderboard.schema import schema_files
 from mqme_bench.leaderboard.submission import SubmissionError, discover, pack, validate
 
 ROOT = Path(__file__).resolve().parent.parent
-TINY_SAC = (
-    "--protocol.total-steps", "100", "--protocol.learning-starts", "50", "--protocol.batch-size", "16",
-    "--protocol.hidden-sizes", "16", "16", "--protocol.eval-every", "50", "--protocol.eval-episodes", "2",
-    "--protocol.checkpoint-every", "50",
-)  # fmt: skip
-TINY_REWARD = ("--iterations", "2", "--n-pairs", "20")
-HELD_OUT = "longstick"
-
-
-@pytest.fixture(scope="session")
-def tiny_board(tmp_path_factory) -> Path:
-    """Real submissions of random, gt_sac and xrlhf (5 seeds, a 100-step protocol), made once by the sweep."""
-    root = tmp_path_factory.getbasetemp().parent / "tiny-board"  # shared by the xdist workers
-    with FileLock(str(root) + ".lock"):
-        if not (root / "done").exists():
-            shutil.rmtree(root, ignore_errors=True)
-            common = {"submissions": root / "submissions", "runs": root / "runs", "repo": ROOT, "jobs": 2,
-                      "progress": False}  # fmt: skip
-            seeds = range(5)
-            for methods, extra in ((["random", "gt_sac"], TINY_SAC), (["xrlhf"], TINY_SAC + TINY_REWARD)):
-                cells = sweep.grid(methods, [HELD_OUT], seeds, "quick", extra)
-                outcomes = sweep.sweep(cells, **common)
-                assert all(o.status == "done" for o in outcomes), [o.note for o in outcomes]
-            (root / "done").touch()
-    return root / "submissions"
+HELD_OUT = "longstick"  # the tiny_board fixture's (conftest.py)
 
 
 def folder(board: Path, method: str) -> Path:
@@ -55,12 +29,6 @@ def copy(board: Path, method: str, tmp_path: Path) -> Path:
     out = tmp_path / folder(board, method).name
     shutil.copytree(folder(board, method), out)
     return out
-
-
-def edit(path: Path, change: Callable[[dict], object]) -> None:
-    data = json.loads(path.read_text())
-    change(data)
-    path.write_text(json.dumps(data, indent=2))
 
 
 # ---- validation --------------------------------------------------------------------------------
@@ -241,22 +209,12 @@ def _table(readme: Path) -> dict[str, list[str]]:
     return {line.split(" | ")[0].strip("| "): [c.strip(" |") for c in line.split(" | ")] for line in lines[1:]}
 
 
-def _set_scores(sub: Path, scores: list[float]) -> None:
-    for seed, score in enumerate(scores):
-
-        def change(d: dict, score: float = score) -> None:
-            d["curve"][-1]["eval_score"] = score
-            d["final"] = d["curve"][-1]
-
-        edit(sub / f"seed{seed}/result.json", change)
-
-
 def test_scores_are_normalised_against_the_groups_random_and_ground_truth_rows(tiny_board, tmp_path):
     board = tmp_path / "submissions"
     shutil.copytree(tiny_board, board)
-    _set_scores(board / f"random__{HELD_OUT}__quick-custom", [0.0, 0.0, 0.1, 0.0, 0.0])  # mean 0.02
-    _set_scores(board / f"gt_sac__{HELD_OUT}__quick-custom", [0.4, 0.5, 0.6, 0.5, 0.5])  # mean 0.5
-    _set_scores(board / f"xrlhf__{HELD_OUT}__quick-custom", [0.1, 0.2, 0.3, 0.4, 1.0])  # mean 0.4, IQM 0.3
+    set_scores(board / f"random__{HELD_OUT}__quick-custom", [0.0, 0.0, 0.1, 0.0, 0.0])  # mean 0.02
+    set_scores(board / f"gt_sac__{HELD_OUT}__quick-custom", [0.4, 0.5, 0.6, 0.5, 0.5])  # mean 0.5
+    set_scores(board / f"xrlhf__{HELD_OUT}__quick-custom", [0.1, 0.2, 0.3, 0.4, 1.0])  # mean 0.4, IQM 0.3
     build.build(board, tmp_path / "out")
     rows = _table(tmp_path / "out" / "README.md")
     assert list(rows) == ["gt_sac", "xrlhf", "random"]  # ranked by mean final score
