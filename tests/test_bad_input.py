@@ -32,6 +32,13 @@ def test_bad_kwargs_raise_value_error_naming_the_choices(kwargs, names):
         gym.make("MQME-Sweep-MediumStick-v0", **kwargs)
 
 
+def test_an_id_keeps_its_embodiment():
+    with pytest.raises(ValueError, match=r"MQME-Sweep-LongStick-v0 is the longstick environment.*Gripper-v0"):
+        gym.make("MQME-Sweep-LongStick-v0", embodiment="gripper")
+    env = gym.make("MQME-Sweep-LongStick-v0", embodiment="longstick")  # the same embodiment is no override
+    assert env.unwrapped.embodiment.name == "longstick" and env.spec.max_episode_steps == 50
+
+
 def test_unknown_embodiment_names_the_four():
     with pytest.raises(ValueError, match=r"gripper.*longstick.*mediumstick.*shortstick"):
         mqme_bench.get_embodiment("disk")

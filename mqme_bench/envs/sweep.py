@@ -8,10 +8,11 @@ from typing import Any, Final
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 from numpy.typing import NDArray
 
 from mqme_bench.envs import geometry as g
-from mqme_bench.envs.embodiments import DYNAMICS_RANGES, Dynamics, get_embodiment
+from mqme_bench.envs.embodiments import DYNAMICS_RANGES, EMBODIMENTS, Dynamics, get_embodiment
 from mqme_bench.envs.render import SceneStyle, get_renderer
 from mqme_bench.envs.world import CONTROL_HZ, Scene, World, check_world_state, state_observation
 
@@ -96,13 +97,31 @@ class SweepEnv(gym.Env):
 
     ## Registered Configurations
     ``MQME-Sweep-Gripper-v0``, ``MQME-Sweep-ShortStick-v0``, ``MQME-Sweep-MediumStick-v0``,
-    ``MQME-Sweep-LongStick-v0``.
+    ``MQME-Sweep-LongStick-v0``. Each id fixes its embodiment (and its episode length):
+    ``gymnasium.make("MQME-Sweep-LongStick-v0", embodiment="gripper")`` is refused.
 
     ## Version History
     * v0: initial port of X-MAGICAL 0.0.4 SweepToTop to pymunk 7 and gymnasium 1.x.
     """
 
     metadata: Final = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}  # type: ignore[misc]
+    _spec: EnvSpec | None = None
+
+    @property
+    def spec(self) -> EnvSpec | None:  # type: ignore[override]
+        """The registration this env was made from (``gymnasium.make`` sets it; checked against the embodiment)."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, spec: EnvSpec | None) -> None:
+        registered = next((e for e in EMBODIMENTS.values() if spec is not None and e.env_id == spec.id), None)
+        if registered is not None and registered.name != self.embodiment.name:
+            raise ValueError(
+                f"{spec.id} is the {registered.name} environment; embodiment={self.embodiment.name!r} would build "
+                f"another embodiment under its id (and its {registered.max_episode_steps}-step limit): "
+                f"use gymnasium.make({self.embodiment.env_id!r})"
+            )
+        self._spec = spec
 
     def __init__(
         self,
