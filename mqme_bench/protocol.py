@@ -45,6 +45,7 @@ import json
 import os
 import random
 import shutil
+import sys
 import time
 import warnings
 from collections import deque
@@ -436,6 +437,30 @@ class _Evaluator:
             env.close()
 
 
+def _save_model(model: SAC, path: Path) -> None:
+    """SB3's ``model.zip``, written beside and renamed: never half a file, never through a link at ``path``."""
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.zip")
+    model.save(tmp)
+    os.chmod(tmp, 0o666 & ~results.current_umask())
+    os.replace(tmp, path)
+
+
+_STALE: Final = (".*.tmp", ".*.tmp.mp4", ".*.tmp.zip", "videos/.*.tmp.mp4", f"{CHECKPOINTS}/step-*.tmp")
+
+
+def _remove_stale_temps(folder: Path) -> int:
+    """Delete what writes killed mid-way left in ``folder`` (called holding its lock: no writer is alive)."""
+    removed = 0
+    for pattern in _STALE:
+        for path in folder.glob(pattern):
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
+            removed += 1
+    return removed
+
+
 def _write_video(path: Path, frames: list[NDArray[np.uint8]]) -> None:
     """The first evaluation episode as an mp4 (written beside, then renamed: never half a file)."""
     import imageio.v3 as iio
@@ -704,6 +729,7 @@ def run_lock(folder: Path):
 
     Two runs in one folder would overwrite each other's checkpoints and logs; the lock is released
     when the run ends, also when it is killed (the operating system drops it with the process).
+    Holding it, no other writer is alive, so temporary files of interrupted writes are removed.
     """
     import fcntl
 
@@ -720,6 +746,9 @@ def run_lock(folder: Path):
         f.truncate()
         f.write(f"process {os.getpid()}")
         f.flush()
+        stale = _remove_stale_temps(folder)
+        if stale:
+            print(f"{folder}: removed {stale} temporary file(s) an interrupted write left behind", file=sys.stderr)
         try:
             yield
         finally:
@@ -978,7 +1007,7 @@ def run(
             evaluator.close()
             venv.close()
         final = result("finished")
-        model.save(out / "model.zip")
+        _save_model(model, out / "model.zip")
         results.write_result(final, result_path, overwrite=overwrite)
         _drop_checkpoints(ckpt_dir)
         return final

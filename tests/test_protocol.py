@@ -179,6 +179,30 @@ def test_a_finished_result_is_not_overwritten_by_a_second_run(tmp_path):
         _run(tmp_path)
 
 
+def test_outputs_replace_links_instead_of_writing_through_them(tmp_path):
+    target = tmp_path / "precious.zip"
+    target.write_bytes(b"not to be overwritten")
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "model.zip").symlink_to(target)
+    (out / "result.json").symlink_to(tmp_path / "elsewhere.json")
+    _run(out, config=replace(TINY, total_steps=100))
+    assert target.read_bytes() == b"not to be overwritten" and not (tmp_path / "elsewhere.json").exists()
+    assert not (out / "model.zip").is_symlink() and not (out / "result.json").is_symlink()
+
+
+def test_a_run_removes_the_temporary_files_interrupted_writes_left(tmp_path, capsys):
+    stale = [tmp_path / ".result.json.k3j2.tmp", tmp_path / ".model.77.tmp.zip", tmp_path / "videos" / ".e.tmp.mp4"]
+    for path in stale:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"half")
+    (tmp_path / "checkpoints" / "step-0000000100.tmp").mkdir(parents=True)
+    _run(tmp_path, config=replace(TINY, total_steps=100))
+    assert not any(p.exists() for p in stale) and not (tmp_path / "checkpoints").exists()
+    assert "removed 4 temporary file(s)" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == [".lock"]
+
+
 def test_a_killed_run_resumes_from_its_checkpoint_and_matches_an_uninterrupted_run(tmp_path):
     whole = _run(tmp_path / "whole")
     with pytest.raises(Crash):
