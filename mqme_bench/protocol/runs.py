@@ -1,0 +1,300 @@
+"""The protocol's runs: ``run`` (SAC with a reward, scored by the ground truth) and ``run_random_policy``.
+
+``run`` checks its arguments, takes the folder's lock, resumes from the newest checkpoint or
+starts over, trains and evaluates, checkpoints, logs, and writes ``result.json`` and ``model.zip``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any, Final
+
+import torch
+from stable_baselines3.common.logger import Logger
+from tqdm import tqdm
+
+from mqme_bench import results
+from mqme_bench.data.dataset import Episode
+from mqme_bench.data.splits import test_demos as held_out_test_demos
+from mqme_bench.envs.embodiments import Embodiment, get_embodiment
+from mqme_bench.metrics import RewardFn, reward_frame_size, reward_metrics
+from mqme_bench.protocol.checkpoints import (
+    CHECKPOINTS,
+    _drop_checkpoints,
+    _load_checkpoint,
+    _save_checkpoint,
+    _save_model,
+    run_lock,
+)
+from mqme_bench.protocol.config import MAX_SEED, SEED_BLOCK, ProtocolConfig
+from mqme_bench.protocol.envs import make_training_env
+from mqme_bench.protocol.evaluation import _Evaluator, random_policy_reference
+from mqme_bench.protocol.sac import _new_model
+from mqme_bench.protocol.tracking import Tracking, _import_wandb, _Progress, _Scalars, _summary_writer
+from mqme_bench.results import DatasetUsed, LabelsUsed, MethodFile, Result, RewardInfo
+
+RESULT_FILE: Final = "result.json"
+
+
+def _check_run(config: ProtocolConfig, emb: Embodiment, seed: int) -> None:
+    if not isinstance(seed, int) or not 0 <= seed < MAX_SEED:
+        raise ValueError(f"seed must be an int in [0, {MAX_SEED}), got {seed!r}")
+    block = config.n_envs * emb.max_episode_steps
+    if config.checkpoint_every % block:
+        raise ValueError(
+            f"checkpoint_every ({config.checkpoint_every}) must be a multiple of n_envs x the {emb.name} episode "
+            f"length ({block}): checkpoints are taken at episode boundaries"
+        )
+    if config.total_steps // emb.max_episode_steps + config.n_envs > SEED_BLOCK:
+        raise ValueError(f"more than {SEED_BLOCK} training episodes would overlap the next seed's layouts")
+
+
+def _check_provenance(reward_info: RewardInfo, datasets: Sequence[DatasetUsed], labels: Sequence[LabelsUsed]) -> None:
+    """A learned reward cannot run without saying what it was learned from."""
+    if not any(d.role == "train" for d in datasets):
+        raise ValueError("a learned reward needs datasets=[DatasetUsed(<id>, 'train'), ...]: what it was learned from")
+    if not labels:
+        raise ValueError("a learned reward needs labels=[LabelsUsed(...), ...]: the labels it consumed")
+    if reward_info.kind != "learned":
+        raise ValueError(f"reward_info.kind must be 'learned' for a reward callable, got {reward_info.kind!r}")
+
+
+def _device(device: str) -> str:
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return device
+
+
+def run(
+    method: str,
+    reward: RewardFn | None = None,
+    *,
+    config: ProtocolConfig,
+    out_dir: str | os.PathLike,
+    embodiment: str = "mediumstick",
+    seed: int = 0,
+    reward_info: RewardInfo | None = None,
+    datasets: Sequence[DatasetUsed] = (),
+    labels: Sequence[LabelsUsed] = (),
+    test_demos: Sequence[Episode] | None = None,
+    method_file: MethodFile | None = None,
+    method_args: Mapping[str, Any] | None = None,
+    device: str = "auto",
+    overwrite: bool = False,
+    progress: bool = True,
+    on_step: Callable[[int], None] | None = None,
+    capture_video: bool = False,
+    tracking: Tracking | None = None,
+) -> Result:
+    """Train SAC on ``embodiment`` with ``reward``, evaluate it with the ground truth, write ``out_dir/result.json``.
+
+    A learned reward is first scored on the held-out embodiment's test demos (``reward_metrics``,
+    recorded with the demos' dataset id), and must come with its provenance: the datasets it was
+    learned from and the labels it consumed. The run holds ``out_dir``'s lock (``run_lock``): a
+    second run in the same folder fails at once with ``RuntimeError`` naming the first.
+
+    Args:
+        method: the method's name, recorded in the result (e.g. ``"gt_sac"``, ``"xirl"``).
+        reward: ``None`` for the ground truth, else frames ``(N, S, S, 3)`` uint8 -> rewards
+            ``(N,)`` applied to post-step frames; ``S`` is ``reward.frame_size`` (a
+            ``mqme_bench.rewards.LoadedReward`` has it) or ``reward_info.frame_size``.
+        config: the protocol config (``config_for("quick")``, ``config_for("paper", embodiment)``).
+        out_dir: the run's folder; rerunning with the same folder resumes a killed run.
+        embodiment: the held-out embodiment the policy is trained on.
+        seed: run seed in ``[0, MAX_SEED)``.
+        reward_info: the learned reward's record (kind ``"learned"``, frame size, artefact
+            sha256, learning cost); default from ``reward``'s ``frame_size`` and ``sha256``.
+        datasets: datasets the reward was learned from (role ``"train"``, required for a
+            learned reward) and its goal set (``"goal_set"``).
+        labels: the labels the method consumed (at least one kind for a learned reward).
+        test_demos: the episodes the reward is scored on (default: the held-out embodiment's
+            test demos, ``mqme_bench.data.test_demos``).
+        method_file: the file that produced the run (``results.method_file_info(__file__)``).
+        method_args: the method's own arguments, recorded as they are.
+        device: torch device, ``"auto"`` = CUDA if available.
+        overwrite: replace a finished result and discard checkpoints in ``out_dir``.
+        progress: show a progress bar with the latest evaluation.
+        on_step: called with the env steps so far after every vector step (tests use it to
+            simulate a crash).
+        capture_video: write the first evaluation episode of every evaluation as
+            ``out_dir/videos/eval_step<step>.mp4``.
+        tracking: mirror the TensorBoard logs to Weights & Biases (``pip install wandb``).
+    """
+    emb = get_embodiment(embodiment)
+    _check_run(config, emb, seed)
+    wandb = _import_wandb() if tracking is not None else None
+    datasets = list(datasets)
+    if reward is None:
+        if reward_info is not None or datasets or labels or test_demos is not None:
+            raise ValueError("the ground-truth reward takes no reward_info, datasets, labels or test_demos")
+        reward_info = RewardInfo(kind="ground_truth")
+    else:
+        if reward_info is None:
+            reward_info = RewardInfo(
+                kind="learned", frame_size=reward_frame_size(reward), artefact_sha256=getattr(reward, "sha256", None)
+            )
+        reward_info = replace(reward_info, frame_size=reward_frame_size(reward, reward_info.frame_size))
+        _check_provenance(reward_info, datasets, labels)
+        if test_demos is None:
+            test_demos = held_out_test_demos(emb.name)
+        if len(test_demos) < 2:
+            raise ValueError(f"test_demos must hold at least 2 episodes, got {len(test_demos)}")
+        if any(e.embodiment != emb.name for e in test_demos):
+            raise ValueError(f"test_demos must all be of the held-out embodiment {emb.name!r}")
+        datasets.append(DatasetUsed(test_demos[0].dataset_id, "test_demos"))
+    out = Path(out_dir)
+    with run_lock(out):  # one run per folder: a second fails at once, naming the first
+        result_path, ckpt_dir = out / RESULT_FILE, out / CHECKPOINTS
+        if overwrite:
+            shutil.rmtree(ckpt_dir, ignore_errors=True)
+            shutil.rmtree(out / "tb", ignore_errors=True)
+        else:
+            results.check_writable(result_path)
+        started = time.perf_counter()
+        device = _device(device)
+        identity = {
+            "method": method,
+            "config": config.to_dict(),
+            "embodiment": emb.name,
+            "seed": seed,
+            "reward": asdict(reward_info),
+        }
+        venv = make_training_env(emb.name, config, seed, reward, reward_info.frame_size)
+        resumed = _load_checkpoint(ckpt_dir, identity, config, venv, seed, device)
+        if resumed is None:
+            model = _new_model(config, venv, seed, device)
+            metrics = None
+            if reward is not None:
+                metrics = reward_metrics(reward, test_demos, size=reward_info.frame_size)  # type: ignore[arg-type]
+            state: dict[str, Any] = {
+                "identity": identity,
+                "curve": [],
+                "wall_time_s": 0.0,
+                "resumed_at": [],
+                "reward_metrics": metrics,
+            }
+        else:
+            model, state = resumed
+            state["resumed_at"].append(model.num_timesteps)
+        video_dir = out / "videos" if capture_video else None
+        evaluator = _Evaluator(emb.name, config.eval_episodes, config.frame_stack, video_dir)
+        hyperparameters = {"method": method, "embodiment": emb.name, "seed": seed, **config.to_dict()}
+        hyperparameters.update({f"reward.{k}": v for k, v in asdict(reward_info).items()})
+        hyperparameters.update({f"method.{k}": v for k, v in (method_args or {}).items()})
+        if wandb is not None:
+            run_id = hashlib.sha256(repr(sorted(identity.items())).encode()).hexdigest()[:16]  # the same run resumes
+            out.mkdir(parents=True, exist_ok=True)
+            wandb.init(
+                project=tracking.project,
+                entity=tracking.entity,
+                name=f"{method}__{emb.name}__{config.name}__seed{seed}",
+                id=run_id,
+                resume="allow",
+                config=results.jsonable(hyperparameters),
+                dir=str(out),
+                sync_tensorboard=True,
+            )
+        # Events after the checkpoint belong to the lost segment: drop them (everything, when
+        # starting over), so the logs hold each step once, as result.json does.
+        writer = _summary_writer(out / "tb", purge_step=model.num_timesteps + 1 if resumed else 0)
+        if writer is not None and resumed is None:
+            table = "\n".join(f"|{k}|{v}|" for k, v in hyperparameters.items())
+            writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
+        model.set_logger(Logger(None, [_Scalars(writer)] if writer is not None else []))
+        git_commit, git_dirty = results.git_state()
+        hardware = results.hardware_info(device)
+        wall_before = state["wall_time_s"]
+
+        def result(status: str) -> Result:
+            return Result(
+                method=method,
+                stage="rl",
+                config=config.to_dict(),
+                embodiment=emb.name,
+                seed=seed,
+                reward=reward_info,
+                curve=tuple(state["curve"]),
+                wall_time_s=wall_before + time.perf_counter() - started,
+                hardware=hardware,
+                status=status,
+                datasets=tuple(datasets),
+                labels=tuple(labels),
+                method_file=method_file,
+                method_args=dict(method_args or {}),
+                reward_metrics=state["reward_metrics"],
+                resumed_at=tuple(state["resumed_at"]),
+                git_commit=git_commit,
+                git_dirty=git_dirty,
+            )
+
+        def evaluate() -> None:
+            point = evaluator(lambda obs: model.predict(obs, deterministic=True)[0], model.num_timesteps)
+            state["curve"].append(point)
+            bar.set_postfix(eval_score=f"{point.eval_score:.3f}", eval_return=f"{point.eval_return:.1f}")
+            if writer is not None:
+                writer.add_scalar("charts/eval_score", point.eval_score, point.step)
+                writer.add_scalar("charts/eval_return", point.eval_return, point.step)
+
+        desc = f"{method} {emb.name} seed {seed}"
+        try:
+            with tqdm(
+                total=config.total_steps, initial=model.num_timesteps, desc=desc, unit="step", disable=not progress
+            ) as bar:
+                callback = _Progress(bar, writer, config.n_envs, on_step)
+                if not state["curve"]:
+                    evaluate()
+                while model.num_timesteps < config.total_steps:
+                    model.learn(config.eval_every, callback=callback, log_interval=1, reset_num_timesteps=False)
+                    evaluate()
+                    if model.num_timesteps % config.checkpoint_every == 0 and model.num_timesteps < config.total_steps:
+                        state["wall_time_s"] = wall_before + time.perf_counter() - started
+                        _save_checkpoint(ckpt_dir, model, venv, state)
+                        results.write_result(result("running"), result_path, overwrite=overwrite)
+        finally:
+            if writer is not None:
+                writer.close()
+            if wandb is not None:
+                wandb.finish()
+            evaluator.close()
+            venv.close()
+        final = result("finished")
+        _save_model(model, out / "model.zip")
+        results.write_result(final, result_path, overwrite=overwrite)
+        _drop_checkpoints(ckpt_dir)
+        return final
+
+
+def run_random_policy(
+    config: ProtocolConfig,
+    out_dir: str | os.PathLike,
+    embodiment: str = "mediumstick",
+    seed: int = 0,
+    overwrite: bool = False,
+) -> Result:
+    """Evaluate the random policy on ``config``'s evaluation episodes; write ``out_dir/result.json`` (``random``)."""
+    path = Path(out_dir) / RESULT_FILE
+    if not overwrite:
+        results.check_writable(path)
+    started = time.perf_counter()
+    point = random_policy_reference(embodiment, config.eval_episodes, seed, config.frame_stack)
+    git_commit, git_dirty = results.git_state()
+    result = Result(
+        method="random",
+        config=config.to_dict(),
+        embodiment=get_embodiment(embodiment).name,
+        seed=seed,
+        reward=RewardInfo(kind="none"),
+        curve=(point,),
+        wall_time_s=time.perf_counter() - started,
+        hardware=results.hardware_info("cpu"),
+        git_commit=git_commit,
+        git_dirty=git_dirty,
+    )
+    results.write_result(result, path, overwrite=overwrite)
+    return result
