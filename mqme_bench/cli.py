@@ -124,7 +124,7 @@ def _dataset_verify(args: argparse.Namespace) -> int:
     from mqme_bench.data import verify
 
     card = verify(args.dataset_id)
-    print(f"{args.dataset_id}: all {len(card.manifest)} files match the manifest")
+    print(f"{args.dataset_id}: all {len(card.manifest)} files match the manifest, and it was built from this card")
     return 0
 
 
@@ -395,6 +395,16 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except (DatasetError, ValueError, RuntimeError) as err:
         print(f"error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # one line for the data root (e.g. read-only); anything else keeps its traceback
+        from mqme_bench.data.dataset import DATA_DIR_ENV, data_root
+
+        root = data_root().absolute()
+        path = Path(err.filename).absolute() if isinstance(err.filename, str) else None
+        if path is None or not (path == root or root in path.parents):
+            raise
+        print(f"error: cannot use {path} ({err.strerror or err}) in the data root {root}; "
+              f"set ${DATA_DIR_ENV} to another folder", file=sys.stderr)  # fmt: skip
         return 2
 
 

@@ -2,18 +2,29 @@
 
 from __future__ import annotations
 
+import errno
+import json
+import multiprocessing
+import os
+import shutil
 import socket
+import threading
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from filelock import FileLock
 
 import mqme_bench
+from mqme_bench import cli
 from mqme_bench.data import DatasetCard, DatasetError, get_card, load, verify
-from mqme_bench.data.build import build, generate_embodiment
+from mqme_bench.data import build as build_module
+from mqme_bench.data import cards as cards_module
+from mqme_bench.data.build import build, generate_embodiment, record_manifest
 from mqme_bench.data.cards import SPLITS
-from mqme_bench.data.dataset import FILES, manifest_of, sha256_file, write_split
+from mqme_bench.data.dataset import FILES, GENERATION_FILE, manifest_of, sha256_file, write_split
+from mqme_bench.data.splits import load_or_build
 
 TINY = DatasetCard(
     id="tiny-sweep-v0",
@@ -195,3 +206,268 @@ def test_the_shipped_near_miss_card_is_a_test_only_stress_set():
     card = get_card("mqme-sweep-nearmiss-v0")
     assert card.generator == "near_miss" and card.per_level["train"] == {}
     assert card.per_level["test"] == {0: 40, 1: 40, 2: 40}
+
+
+@pytest.fixture
+def shipped(tiny, tmp_path, monkeypatch) -> tuple[DatasetCard, Path]:
+    """The tiny card as if shipped (a cards folder of its own) and ``$MQME_DATA_DIR`` at ``tmp_path/data``."""
+    card, _ = tiny
+    cards = tmp_path / "cards"
+    cards.mkdir()
+    (cards / f"{card.id}.json").write_text(card.to_json())
+    monkeypatch.setattr(cards_module, "CARDS_DIR", cards)
+    monkeypatch.setattr(build_module, "CARDS_DIR", cards)
+    monkeypatch.setenv("MQME_DATA_DIR", str(tmp_path / "data"))
+    return card, tmp_path / "data"
+
+
+def _copy(tiny, root: Path) -> Path:
+    """A copy of the tiny build under ``root``, to damage."""
+    card, built = tiny
+    return Path(shutil.copytree(built / card.id, root / card.id))
+
+
+@pytest.mark.parametrize(
+    "damage, named",
+    [
+        ("truncated", "gripper/test/states.npy: sha256"),
+        ("flipped", "gripper/test/states.npy: sha256"),
+        ("file deleted", "gripper/test/states.npy: missing"),
+        ("embodiment deleted", "gripper/test/: missing"),
+        ("emptied", "gripper/test/: missing"),
+    ],
+)
+def test_building_over_a_damaged_folder_fails_naming_the_problem_and_the_force_rebuild(tiny, tmp_path, damage, named):
+    card, _ = tiny
+    folder = _copy(tiny, tmp_path)
+    path = folder / "gripper" / "test" / "states.npy"
+    if damage == "truncated":
+        path.write_bytes(path.read_bytes()[:200])
+    elif damage == "flipped":
+        data = bytearray(path.read_bytes())
+        data[-1] ^= 0x01
+        path.write_bytes(bytes(data))
+    elif damage == "file deleted":
+        path.unlink()
+    elif damage == "embodiment deleted":
+        shutil.rmtree(folder / "gripper")
+    else:
+        shutil.rmtree(folder)
+        folder.mkdir()
+    with pytest.raises(DatasetError) as raised:
+        build(card, root=tmp_path, progress=False, workers=1)
+    message = str(raised.value)
+    assert str(folder) in message and named in message
+    assert f"mqme-bench dataset build {card.id} --force" in message
+    assert folder.is_dir()  # kept as it was, for the user to look at
+
+
+def test_the_build_command_reuses_a_valid_folder_and_rebuilds_a_damaged_one_only_with_force(tiny, shipped, capsys):
+    card, data = shipped
+    folder = _copy(tiny, data)
+    assert cli.main(["dataset", "build", card.id]) == 0
+    assert f"{card.id} is built at {folder}" in capsys.readouterr().out
+    (folder / "longstick" / "train" / "actions.npy").unlink()
+    assert cli.main(["dataset", "build", card.id]) == 2
+    err = capsys.readouterr().err
+    assert "longstick/train/actions.npy: missing" in err and "--force" in err
+    assert cli.main(["dataset", "build", card.id, "--force"]) == 0
+    assert cli.main(["dataset", "verify", card.id]) == 0
+    assert [p.name for p in data.iterdir() if p.suffix != ".lock"] == [card.id]  # no .partial or .old left
+
+
+def test_a_build_holds_the_datasets_lock_and_keeps_what_an_earlier_build_finished(tiny, tmp_path, monkeypatch):
+    card, built = tiny
+    generated, outcome = [], {}
+    real = build_module.generate_embodiment
+
+    def spy(*args, **kwargs):
+        generated.append(args[1])
+        return real(*args, **kwargs)
+
+    def run() -> None:
+        try:
+            outcome["folder"] = build(card, root=tmp_path, progress=False, workers=1)
+        except Exception as err:  # reported below
+            outcome["error"] = err
+
+    monkeypatch.setattr(build_module, "generate_embodiment", spy)
+    with FileLock(str(tmp_path / f"{card.id}.lock")):  # another build (or load_or_build) holds it
+        thread = threading.Thread(target=run)
+        thread.start()
+        thread.join(timeout=1.0)
+        assert thread.is_alive() and not generated and not (tmp_path / f"{card.id}.partial").exists()
+        finished = Path(shutil.copytree(built / card.id, tmp_path / card.id))  # the other build finishes
+        inode = finished.stat().st_ino
+    thread.join(timeout=60)
+    assert "error" not in outcome, outcome
+    assert outcome["folder"] == finished and finished.stat().st_ino == inode and not generated
+    verify(card, root=tmp_path)
+
+
+def _build_in_child(dataset_id: str, root: Path, via_load_or_build: bool) -> None:
+    if via_load_or_build:
+        load_or_build(dataset_id, split=None, root=root, progress=False)
+    else:
+        build(dataset_id, root=root, progress=False, workers=1)
+
+
+def test_concurrent_builds_both_succeed_and_leave_one_verified_dataset(shipped):
+    card, data = shipped
+    stale = data / f"{card.id}.partial" / "gripper" / "train"
+    stale.mkdir(parents=True)
+    (stale / "states.npy").write_bytes(b"left by a build that died")
+    context = multiprocessing.get_context("fork")
+    children = [context.Process(target=_build_in_child, args=(card.id, data, i == 1)) for i in range(2)]
+    for child in children:
+        child.start()
+    for child in children:
+        child.join(timeout=120)
+    assert [child.exitcode for child in children] == [0, 0]
+    verify(card, root=data)
+    assert [p.name for p in data.iterdir() if p.suffix != ".lock"] == [card.id]
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("seed", 124),
+        ("noise_levels", (0.0, 0.5)),
+        ("env_kwargs", {"layout": "demo"}),
+        ("per_level", {"train": {0: 2, 3: 2}, "test": {0: 2}}),
+        ("generator", "near_miss"),
+        ("embodiments", ("longstick",)),
+    ],
+)
+def test_a_card_edited_in_a_generating_field_no_longer_matches_the_data(tiny, field, value):
+    card, root = tiny
+    edited = DatasetCard(**{**card.__dict__, field: value})  # the same manifest
+    with pytest.raises(DatasetError, match=f"(?s){GENERATION_FILE}: built with {field} .*--force"):
+        load(edited, split="train", embodiments=["longstick"], root=root)
+    with pytest.raises(DatasetError, match=f"built with {field} "):
+        verify(edited, root=root)
+    with pytest.raises(DatasetError, match=f"built with {field} "):
+        build(edited, root=root, progress=False)
+
+
+def test_the_build_records_the_generating_fields_outside_the_manifest(tiny):
+    card, root = tiny
+    recorded = json.loads((root / card.id / GENERATION_FILE).read_text())
+    assert recorded == {
+        "embodiments": ["longstick", "gripper"],
+        "per_level": {"train": {"0": 2, "3": 2}, "test": {"0": 1, "3": 1}},
+        "noise_levels": [0.0, 1.0],
+        "seed": 123,
+        "env_kwargs": {},
+        "generator": "noisy_expert",
+    }
+    assert GENERATION_FILE not in card.manifest  # the shipped manifests and their bytes stay as they are
+
+
+def test_a_dataset_built_before_generation_records_still_loads_and_records_the_cards_fields(tiny, tmp_path):
+    card, _ = tiny
+    folder = _copy(tiny, tmp_path)
+    (folder / GENERATION_FILE).unlink()
+    assert len(load(card, split=None, root=tmp_path)) == 12  # matched the manifest: the card is accepted
+    assert json.loads((folder / GENERATION_FILE).read_text())["seed"] == card.seed
+    with pytest.raises(DatasetError, match="built with seed 123, the card has 124"):
+        verify(DatasetCard(**{**card.__dict__, "seed": 124}), root=tmp_path)
+
+
+def test_record_manifest_writes_a_card_that_loads_its_build(shipped):
+    card, data = shipped
+    bare = DatasetCard(**{**card.__dict__, "manifest": {}})
+    (cards_module.CARDS_DIR / f"{card.id}.json").write_text(bare.to_json())
+    folder = build(card.id, root=data, check=False, progress=False, workers=1)
+    record_manifest(card.id, folder)
+    assert get_card(card.id).manifest == card.manifest
+    verify(card.id, root=data)
+
+
+def test_an_embodiment_asked_for_twice_or_unknown_is_refused(tiny):
+    card, root = tiny
+    for twice in (["gripper", "gripper"], ["gripper", "Gripper", "longstick"]):
+        with pytest.raises(ValueError, match=r"\['gripper'\] are asked for more than once"):
+            load(card, embodiments=twice, root=root)
+    with pytest.raises(ValueError, match="unknown embodiment 'disk'"):
+        load(card, embodiments=["disk"], root=root)
+
+
+def test_a_tampered_or_misshapen_frame_cache_is_rendered_again_never_returned(tiny, tmp_path):
+    card, root = tiny
+    episode = load(card, split="test", embodiments=["longstick"], root=root)[0]
+    frames = episode.frames(32, cache_dir=tmp_path)
+    path = tmp_path / card.id / "longstick" / "test" / "32x32" / f"{episode.episode_id}.npy"
+    record = path.with_suffix(".json")
+    expected = {"sha256": sha256_file(path), "shape": list(frames.shape), "dtype": "uint8"}
+    assert json.loads(record.read_text()) == expected
+
+    def with_matching_record(array: np.ndarray) -> None:  # a file whose record agrees: only shape/dtype can tell
+        np.save(path, array)
+        shape, dtype = list(array.shape), str(array.dtype)
+        record.write_text(json.dumps({"sha256": sha256_file(path), "shape": shape, "dtype": dtype}))
+
+    tampering = [
+        lambda: np.save(path, np.zeros_like(frames)),  # all black
+        lambda: path.write_bytes(path.read_bytes()[:-100]),  # truncated
+        lambda: with_matching_record(frames[:2]),  # too few frames
+        lambda: with_matching_record(frames.astype(np.float32)),  # another dtype
+        lambda: record.unlink(),  # no record (a cache written before records)
+    ]
+    for tamper in tampering:
+        tamper()
+        np.testing.assert_array_equal(episode.frames(32, cache_dir=tmp_path), frames)
+        np.testing.assert_array_equal(np.load(path), frames)  # rewritten
+        assert json.loads(record.read_text())["sha256"] == sha256_file(path)
+    assert sorted(p.name for p in path.parent.iterdir()) == [record.name, path.name]  # no temporary files left
+
+
+@pytest.fixture
+def read_only(monkeypatch):
+    """Makes a folder read-only: ``chmod 555`` and, since that does not stop root, refusing as the kernel would to
+    create anything inside it through ``os.open`` and ``os.mkdir``."""
+    folders: list[Path] = []
+
+    def inside(path) -> bool:
+        path = Path(os.path.abspath(os.fsdecode(path)))
+        return any(folder in path.parents for folder in folders)
+
+    def refuse(path) -> None:
+        raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), os.fsdecode(path))
+
+    real_open, real_mkdir = os.open, os.mkdir
+
+    def fake_open(path, flags, *args, **kwargs):
+        if not kwargs.get("dir_fd") and flags & (os.O_WRONLY | os.O_RDWR | os.O_CREAT) and inside(path):
+            refuse(path)
+        return real_open(path, flags, *args, **kwargs)
+
+    def fake_mkdir(path, *args, **kwargs):
+        if not kwargs.get("dir_fd") and inside(path):
+            refuse(path)
+        return real_mkdir(path, *args, **kwargs)
+
+    def make(folder: Path) -> Path:
+        folder.mkdir(parents=True, exist_ok=True)
+        folder.chmod(0o555)
+        folders.append(folder.absolute())
+        if os.geteuid() == 0:
+            monkeypatch.setattr(os, "open", fake_open)
+            monkeypatch.setattr(os, "mkdir", fake_mkdir)
+        return folder
+
+    yield make
+    for folder in folders:
+        folder.chmod(0o755)
+
+
+@pytest.mark.parametrize("command", [["build", "--force"], ["info"]])
+def test_a_read_only_data_root_is_a_one_line_error_naming_it(tiny, shipped, read_only, capsys, command):
+    card, data = shipped
+    if command[0] == "build":
+        _copy(tiny, data)
+    read_only(data)
+    assert cli.main(["dataset", command[0], card.id, *command[1:]]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err
+    assert str(data) in err and "$MQME_DATA_DIR" in err

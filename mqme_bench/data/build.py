@@ -6,6 +6,10 @@ levels, cycled episode by episode; the coin flips come from a generator seeded w
 episode seed). An episode is kept while its final blocks-in-goal level still needs episodes,
 train before test; identical episodes are never kept twice. The same card gives the same bytes.
 
+A build holds ``<root>/<id>.lock`` from start to end (concurrent builds of one dataset run one after
+the other; the later finds the earlier's result), writes into ``<id>.partial`` and renames it into
+place; an existing dataset is reused only if it verifies, and replaced only under ``force``.
+
 Generator ``"near_miss"`` (the near-miss stress set): episode k may end with at most
 ``k mod 3`` blocks in the goal. Before every step that has a block near the goal band, the step
 is tried on a copy of the world; if it would put more blocks in than allowed, the robot backs
@@ -21,19 +25,30 @@ import copy
 import hashlib
 import os
 import shutil
-from collections.abc import Callable
-from contextlib import nullcontext
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, nullcontext
 from multiprocessing import get_context
 from multiprocessing.pool import Pool
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from filelock import FileLock, Timeout
 from tqdm import tqdm
 
 import mqme_bench
 from mqme_bench.data.cards import CARDS_DIR, SPLITS, DatasetCard, get_card, resolve_card
-from mqme_bench.data.dataset import DatasetError, Episode, data_root, manifest_of, write_split
+from mqme_bench.data.dataset import (
+    DATA_DIR_ENV,
+    DatasetError,
+    Episode,
+    data_root,
+    find_problems,
+    manifest_of,
+    write_generation,
+    write_split,
+)
 from mqme_bench.envs import geometry as g
 from mqme_bench.envs.embodiments import get_embodiment
 from mqme_bench.experts import make_expert
@@ -195,6 +210,27 @@ def generate_embodiment(
     return kept
 
 
+def lock_file(root: Path, dataset_id: str) -> Path:
+    """The lock a build of ``dataset_id`` under ``root`` holds from start to end."""
+    return root / f"{dataset_id}.lock"
+
+
+@contextmanager
+def _build_lock(root: Path, dataset_id: str, progress: bool) -> Iterator[None]:
+    """Hold ``lock_file`` exclusively, waiting (with a note on stderr) while another process builds the dataset."""
+    lock = FileLock(str(lock_file(root, dataset_id)))
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        if progress:
+            print(f"waiting for another build of {dataset_id} to finish (it holds {lock.lock_file})", file=sys.stderr)
+        lock.acquire()
+    try:
+        yield
+    finally:
+        lock.release()
+
+
 def build(
     dataset: str | DatasetCard,
     root: Path | None = None,
@@ -203,21 +239,41 @@ def build(
     check: bool = True,
     workers: int | None = None,
 ) -> Path:
-    """Build a dataset into ``<root>/<id>`` (atomically: a temporary folder renamed at the end).
+    """Build a dataset into ``<root>/<id>`` (atomically: a temporary folder renamed at the end), under its lock.
 
-    Returns the folder. An existing complete build is kept unless ``force``. ``workers``
+    Returns the folder. An existing build is kept unless ``force``, if it verifies (``_check_existing``);
+    otherwise ``DatasetError`` names what is wrong and the ``--force`` that rebuilds it. ``workers``
     processes simulate candidate episodes (default: one per CPU); the bytes do not depend on it. The result must
     match the card's manifest; a mismatch raises ``DatasetError`` (and keeps the build aside
-    for inspection as ``<id>.mismatch``).
+    for inspection as ``<id>.mismatch``). A data root that cannot be written is a one-line
+    ``DatasetError`` naming it and ``$MQME_DATA_DIR``.
     """
     card = resolve_card(dataset)
-    dataset_id = card.id
     root = root or data_root()
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        with _build_lock(root, card.id, progress):
+            return _build_locked(card, root, force, progress, check, workers)
+    except OSError as err:
+        where = f"{err.strerror or err}: {err.filename}" if err.filename else f"{err.strerror or err}"
+        raise DatasetError(
+            f"cannot build {card.id} in the data root {root} ({where}); "
+            f"set ${DATA_DIR_ENV} to a writable folder to build it there"
+        ) from err
+
+
+def _build_locked(card: DatasetCard, root: Path, force: bool, progress: bool, check: bool, workers: int | None) -> Path:
+    """``build``'s work, with the lock held: nothing else writes the dataset's folders meanwhile."""
+    dataset_id = card.id
     final = root / dataset_id
-    if final.exists() and not force:
+    if (final.exists() or final.is_symlink()) and not force:
+        _check_existing(final, card, check)
         return final
     tmp = root / f"{dataset_id}.partial"
-    shutil.rmtree(tmp, ignore_errors=True)
+    if tmp.exists() or tmp.is_symlink():  # left by a build that died: the lock says none is running
+        if progress:
+            print(f"removing {tmp}, left unfinished by an earlier build", file=sys.stderr)
+        _remove(tmp)
     total = len(card.embodiments) * sum(card.episodes_per_split(s) for s in SPLITS)
     n_workers = workers or os.cpu_count() or 1
     with (
@@ -228,19 +284,55 @@ def build(
             bar.set_postfix(embodiment=emb)
             for split, episodes in generate_embodiment(card, emb, pool, bar.update).items():
                 write_split(tmp / emb / split, episodes)
+    write_generation(tmp, card)
     manifest = manifest_of(tmp, card)
     if check and manifest != card.manifest:
         aside = root / f"{dataset_id}.mismatch"
-        shutil.rmtree(aside, ignore_errors=True)
+        _remove(aside)
         tmp.rename(aside)
         differ = sorted(k for k in manifest if manifest[k] != card.manifest.get(k))
         raise DatasetError(
             f"building {dataset_id} did not reproduce its manifest ({len(differ)} files differ, e.g. "
             f"{differ[:3]}); the build is kept at {aside}. mqme-bench {mqme_bench.__version__}"
         )
-    shutil.rmtree(final, ignore_errors=True)
-    tmp.rename(final)
+    _replace(tmp, final)
     return final
+
+
+def _check_existing(final: Path, card: DatasetCard, check: bool) -> None:
+    """Reuse ``final`` only if it is a whole build of ``card``: a folder with every file, each matching the manifest
+    (with ``check`` and a card that has one), and the card's generating fields; else ``DatasetError``."""
+    parts = [(e, s) for e in card.embodiments for s in SPLITS]
+    if not final.is_dir():
+        bad = [f"{final} is not a folder"]
+    else:
+        bad = find_problems(final, card, parts, hashes=check and bool(card.manifest))
+    if bad:
+        shown = bad[:8] + ([f"... and {len(bad) - 8} more"] if len(bad) > 8 else [])
+        raise DatasetError(
+            f"{card.id} at {final} exists but is not a valid build (kept as it is):\n  "
+            + "\n  ".join(shown)
+            + f"\nrebuild it with `mqme-bench dataset build {card.id} --force`"
+        )
+
+
+def _replace(tmp: Path, final: Path) -> None:
+    """Rename the finished ``tmp`` to ``final``. An existing ``final`` (``force``) is first renamed aside to
+    ``<id>.old`` and removed after, so readers never meet a half-deleted dataset."""
+    old = final.with_name(final.name + ".old")
+    _remove(old)
+    if final.exists() or final.is_symlink():
+        final.rename(old)
+    tmp.rename(final)
+    _remove(old)
+
+
+def _remove(path: Path) -> None:
+    """Remove a folder tree, or a file or link (a link's target is left alone); nothing if absent."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink(missing_ok=True)
 
 
 def record_manifest(dataset_id: str, folder: Path) -> Path:

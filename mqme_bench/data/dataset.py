@@ -10,14 +10,19 @@ arrays (no pickles), one set per embodiment and split:
 | ``rewards.npy`` | ``(sum(T_i),)`` float64 | ground-truth rewards (fraction of blocks in the goal) |
 | ``episodes.npy`` | ``(E,)`` structured | per episode: id, length, final blocks, noise, seed, policy |
 
-Frames are not stored: they are rendered on demand from the world states by the environment's
-own renderer, at any size. Every load checks each file's sha256 against the card's manifest.
+Beside them, ``generation.json`` records the card's generating fields (``GENERATING_FIELDS``: what
+the bytes depend on). Frames are not stored: they are rendered on demand from the world states by
+the environment's own renderer, at any size. Every load checks each file's sha256 against the
+card's manifest and the recorded generating fields against the card's.
 """
 
 from __future__ import annotations
 
 import hashlib
+import io
+import json
 import os
+import threading
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -33,6 +38,9 @@ from mqme_bench.envs.render import SceneStyle, get_renderer
 
 DATA_DIR_ENV = "MQME_DATA_DIR"
 FILES = ("states.npy", "actions.npy", "rewards.npy", "episodes.npy")
+GENERATION_FILE = "generation.json"
+GENERATING_FIELDS = ("embodiments", "per_level", "noise_levels", "seed", "env_kwargs", "generator")
+"""The card's fields the data's bytes depend on (not the renderer version: frames are not stored)."""
 EPISODE_DTYPE = np.dtype(
     [
         ("episode_id", "<i8"),
@@ -114,17 +122,21 @@ class Episode:
     def frames(self, size: int | tuple[int, int] = 112, cache_dir: Path | None = None) -> NDArray[np.uint8]:
         """All ``T + 1`` frames ``(T + 1, H, W, 3)`` uint8, rendered from the world states.
 
-        With ``cache_dir``, frames are kept there as ``.npy`` after the first render.
+        With ``cache_dir``, frames are kept there as ``<episode_id>.npy`` after the first render,
+        with ``<episode_id>.json`` beside it recording the file's sha256, shape and dtype. A cache
+        file that is missing, differs from its record, or does not hold ``(T + 1, H, W, 3)`` uint8
+        is a miss: rendered again and rewritten (each file atomically), never returned.
         """
         style = SceneStyle(embodiment=self.embodiment)
         if cache_dir is None:
             return get_renderer(style, size).render_batch(self.states)
         h, w = (size, size) if isinstance(size, int) else size
         path = Path(cache_dir) / self.dataset_id / self.embodiment / self.split / f"{h}x{w}" / f"{self.episode_id}.npy"
-        if path.is_file():
-            return np.load(path, allow_pickle=False)
+        cached = _read_cached_frames(path, (len(self.states), h, w, 3))
+        if cached is not None:
+            return cached
         frames = get_renderer(style, size).render_batch(self.states)
-        _atomic_save(path, frames)
+        _write_cached_frames(path, frames)
         return frames
 
 
@@ -170,11 +182,52 @@ class EpisodeSet(Sequence[Episode]):
 
 
 def _atomic_save(path: Path, array: np.ndarray) -> None:
+    buffer = io.BytesIO()
+    np.save(buffer, array, allow_pickle=False)
+    _atomic_write(path, buffer.getvalue())
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` beside ``path`` and rename it over: readers see the old file or the new one, never a part."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        np.save(f, array, allow_pickle=False)
-    os.replace(tmp, path)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}.{threading.get_ident()}")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _frames_record(path: Path) -> Path:
+    return path.with_suffix(".json")
+
+
+def _read_cached_frames(path: Path, shape: tuple[int, ...]) -> NDArray[np.uint8] | None:
+    """The frames cached at ``path``, or ``None`` (a miss) unless the file's sha256 is the one its record
+    (``<name>.json``) states and both the record and the array give ``shape`` and uint8."""
+    try:
+        record = json.loads(_frames_record(path).read_text())
+        data = path.read_bytes()
+    except (OSError, ValueError):
+        return None
+    expected = {"sha256": hashlib.sha256(data).hexdigest(), "shape": list(shape), "dtype": "uint8"}
+    if not isinstance(record, dict) or any(record.get(k) != v for k, v in expected.items()):
+        return None
+    try:
+        frames = np.load(io.BytesIO(data), allow_pickle=False)
+    except (OSError, ValueError):
+        return None
+    return frames if frames.shape == shape and frames.dtype == np.uint8 else None
+
+
+def _write_cached_frames(path: Path, frames: NDArray[np.uint8]) -> None:
+    """Cache ``frames`` at ``path`` and their record (sha256 of the file, shape, dtype) beside it, each atomically."""
+    buffer = io.BytesIO()
+    np.save(buffer, frames, allow_pickle=False)
+    data = buffer.getvalue()
+    record = {"sha256": hashlib.sha256(data).hexdigest(), "shape": list(frames.shape), "dtype": str(frames.dtype)}
+    _atomic_write(path, data)
+    _atomic_write(_frames_record(path), (json.dumps(record) + "\n").encode())
 
 
 def write_split(folder: Path, episodes: Sequence[Episode]) -> None:
@@ -215,11 +268,73 @@ def manifest_of(folder: Path, card: DatasetCard) -> dict[str, str]:
 
 
 def verify(dataset: str | DatasetCard, root: Path | None = None) -> DatasetCard:
-    """Check every file of a built dataset against its card's manifest; ``DatasetError`` on any difference."""
+    """Check every file of a built dataset against its card's manifest, and its generating fields against the
+    card's (``generation_problems``); ``DatasetError`` on any difference."""
     card = resolve_card(dataset)
     folder = (root or data_root()) / card.id
     _check(folder, card, [(e, s) for e in card.embodiments for s in SPLITS])
     return card
+
+
+def generating_fields(card: DatasetCard) -> dict:
+    """The card's ``GENERATING_FIELDS`` as JSON values: what a build records in ``generation.json``."""
+    data = json.loads(card.to_json())
+    return {name: data[name] for name in GENERATING_FIELDS}
+
+
+def write_generation(folder: Path, card: DatasetCard) -> None:
+    """Record the card's generating fields in ``<folder>/generation.json`` (atomically)."""
+    _atomic_write(folder / GENERATION_FILE, (json.dumps(generating_fields(card), indent=2) + "\n").encode())
+
+
+def generation_problems(folder: Path, card: DatasetCard, record_if_absent: bool) -> list[str]:
+    """The generating fields in which ``<folder>/generation.json`` differs from the card, one line each.
+
+    A folder without the file was built before builds wrote it. With ``record_if_absent`` (the
+    caller has just matched its files to the card's manifest, so the card describes them) the
+    card's fields are accepted and written there now (skipped if the folder is read-only), and
+    later checks compare against them; without it, the absent file is itself the problem.
+    """
+    path = folder / GENERATION_FILE
+    if not path.is_file():
+        if not record_if_absent:
+            return [f"{GENERATION_FILE}: missing"]
+        try:
+            write_generation(folder, card)
+        except OSError:
+            pass
+        return []
+    try:
+        recorded = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        return [f"{GENERATION_FILE}: unreadable ({err})"]
+    if not isinstance(recorded, dict):
+        return [f"{GENERATION_FILE}: not a JSON object"]
+    expected = generating_fields(card)
+    return [
+        f"{GENERATION_FILE}: built with {name} {recorded.get(name)!r}, the card has {expected[name]!r}"
+        for name in GENERATING_FIELDS
+        if recorded.get(name) != expected[name]
+    ]
+
+
+def find_problems(folder: Path, card: DatasetCard, parts: Sequence[tuple[str, str]], hashes: bool = True) -> list[str]:
+    """What is wrong with the ``parts`` (embodiment, split) of a built dataset, one line each: a part's folder or a
+    file missing, or (with ``hashes``) a file not matching the card's manifest; if the files are fine,
+    ``generation_problems``."""
+    bad = []
+    for emb, split in parts:
+        if not (folder / emb / split).is_dir():
+            bad.append(f"{emb}/{split}/: missing")
+            continue
+        for name in FILES:
+            rel = f"{emb}/{split}/{name}"
+            path = folder / rel
+            if not path.is_file():
+                bad.append(f"{rel}: missing")
+            elif hashes and (digest := sha256_file(path)) != card.manifest.get(rel):
+                bad.append(f"{rel}: sha256 {digest[:12]}... != manifest {card.manifest.get(rel, 'none')[:12]}...")
+    return bad or generation_problems(folder, card, record_if_absent=hashes)
 
 
 def _check(folder: Path, card: DatasetCard, parts: Sequence[tuple[str, str]]) -> None:
@@ -230,18 +345,10 @@ def _check(folder: Path, card: DatasetCard, parts: Sequence[tuple[str, str]]) ->
         )
     if not card.manifest:
         raise DatasetError(f"card {card.id} has no manifest to check against")
-    bad = []
-    for emb, split in parts:
-        for name in FILES:
-            rel = f"{emb}/{split}/{name}"
-            path = folder / rel
-            if not path.is_file():
-                bad.append(f"{rel}: missing")
-            elif (digest := sha256_file(path)) != card.manifest.get(rel):
-                bad.append(f"{rel}: sha256 {digest[:12]}... != manifest {card.manifest.get(rel, 'none')[:12]}...")
+    bad = find_problems(folder, card, parts)
     if bad:
         raise DatasetError(
-            f"dataset {card.id} at {folder} does not match its manifest:\n  "
+            f"dataset {card.id} at {folder} does not match its card:\n  "
             + "\n  ".join(bad)
             + f"\nrebuild it with `mqme-bench dataset build {card.id} --force`"
         )
@@ -258,7 +365,7 @@ def load(
     Args:
         dataset: a dataset id, e.g. ``"mqme-sweep-v0"``, or a card.
         split: ``"train"``, ``"test"`` or ``None`` for both.
-        embodiments: lowercase names to load (default: all of the card's).
+        embodiments: names to load, each at most once (default: all of the card's).
         root: data root (default ``data_root()``).
     """
     card = resolve_card(dataset)
@@ -266,6 +373,9 @@ def load(
     if any(s not in SPLITS for s in splits):
         raise ValueError(f"unknown split {split!r}; choose one of {list(SPLITS)} or None")
     embs = tuple(get_embodiment(e).name for e in (embodiments or card.embodiments))
+    twice = sorted({e for e in embs if embs.count(e) > 1})
+    if twice:
+        raise ValueError(f"embodiments {twice} are asked for more than once; name each at most once")
     missing = [e for e in embs if e not in card.embodiments]
     if missing:
         raise ValueError(f"{card.id} has no embodiments {missing}; it has {list(card.embodiments)}")

@@ -12,8 +12,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Final
 
-from filelock import FileLock
-
 from mqme_bench.data.build import build
 from mqme_bench.data.cards import get_card
 from mqme_bench.data.dataset import EpisodeSet, data_root, load
@@ -40,17 +38,16 @@ def load_or_build(
 ) -> EpisodeSet:
     """``load`` that first builds the dataset if it is not built yet (about a minute on 2 cores, with a progress bar).
 
-    The build holds a lock file beside the dataset, so concurrent callers build it once.
-    ``load`` itself never builds: it names the command that does (``mqme-bench dataset build``).
+    The build holds the dataset's lock file (``build.lock_file``) from start to end, so concurrent callers build
+    it once: the later ones wait and then load the earlier's result. ``load`` itself never builds: it names the
+    command that does (``mqme-bench dataset build``).
     """
     root = root or data_root()
     card = get_card(dataset)
     if not (root / card.id).is_dir():
         if progress:
             print(f"{card.id} is not built yet under {root}; building it now (deterministic, about a minute)")
-        root.mkdir(parents=True, exist_ok=True)
-        with FileLock(str(root / f"{card.id}.lock")):
-            build(card, root=root, progress=progress)  # a no-op if another process finished it meanwhile
+        build(card, root=root, progress=progress)  # reuses it if another process finished it meanwhile
     return load(card, split=split, embodiments=embodiments, root=root)
 
 
