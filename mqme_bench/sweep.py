@@ -327,8 +327,8 @@ def after_filing(
 
             out = Path(rebuild)
             try:
-                build.build(folder, out)
-                paths += [out / "README.md", out / "index.html", out / "scores.csv", out / "plots"]
+                written = build.build(folder, out)
+                paths += [*written, *_tracked(out / "plots")]  # written files, and plots the build removed
             except ValueError as err:
                 print(f"leaderboard not rebuilt: {err}", file=sys.stderr)
         if repo is not None:
@@ -338,8 +338,19 @@ def after_filing(
     return hook
 
 
+def _tracked(folder: Path) -> list[Path]:
+    """The files git tracks under ``folder`` (a removed file is still to be committed as removed)."""
+    done = subprocess.run(["git", "-C", str(folder.parent), "ls-files", "--full-name", "--", folder.name],
+                          capture_output=True, text=True)  # fmt: skip
+    if done.returncode != 0:
+        return []
+    top = subprocess.run(["git", "-C", str(folder.parent), "rev-parse", "--show-toplevel"], capture_output=True,
+                         text=True).stdout.strip()  # fmt: skip
+    return [Path(top) / line for line in done.stdout.splitlines()]
+
+
 def _commit(repo: Path, paths: list[Path], message: str) -> None:
-    rel = [str(p.resolve().relative_to(repo)) for p in paths]
+    rel = sorted({str(p.resolve().relative_to(repo)) for p in paths})
     for _ in range(60):  # another git process may hold the index for a moment
         if subprocess.run(["git", "-C", str(repo), "add", "-A", "--", *rel], capture_output=True).returncode == 0:
             done = subprocess.run(["git", "-C", str(repo), "commit", "-q", "-m", message, "--only", "--", *rel],

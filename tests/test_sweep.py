@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -12,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from mqme_bench import sweep
+from mqme_bench.leaderboard import build
 from mqme_bench.leaderboard.submission import validate
 from mqme_bench.results import read_result
 
@@ -81,3 +83,24 @@ def test_the_ray_backend_runs_a_two_run_grid_on_a_local_ray(tmp_path):
     assert sorted(o.status for o in outcomes) == ["done", "done"], [o.note for o in outcomes]
     sub = validate(tmp_path / "subs" / "gt_sac__longstick__quick-custom", seeds=2)
     assert sorted(sub.results) == [0, 1]
+
+
+def test_filing_a_run_commits_it_with_the_rebuilt_table_even_when_plots_go(tmp_path, tiny_board):
+    repo = tmp_path / "repo"
+    subs, out = repo / "leaderboard" / "submissions", repo / "leaderboard"
+    shutil.copytree(tiny_board / "random__longstick__quick-custom", subs / "random__longstick__quick-custom")
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    build.build(subs, out)
+    subprocess.run([*git, "add", "-A"], check=True)
+    subprocess.run([*git, "commit", "-qm", "board"], check=True)
+    assert any((out / "plots").iterdir())
+    shutil.rmtree(subs / "random__longstick__quick-custom" / "seed4")  # no ranked row left: the plots go
+    hook = sweep.after_filing(subs, rebuild=out, commit=True)
+    cell = sweep.Cell("random", "longstick", 3, "quick", ("--protocol.total-steps", "100"))
+    hook(cell, [subs / "random__longstick__quick-custom" / "seed3" / "result.json"])
+    log = subprocess.run([*git, "log", "--oneline"], capture_output=True, text=True, check=True).stdout
+    assert "Leaderboard sweep: random seed 3" in log.splitlines()[0]
+    left = subprocess.run([*git, "status", "--porcelain", "--", "leaderboard/plots", "leaderboard/README.md"],
+                          capture_output=True, text=True, check=True).stdout  # fmt: skip
+    assert left == "" and not list(out.glob("plots/*.png"))
