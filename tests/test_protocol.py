@@ -98,6 +98,15 @@ def test_bad_configs_are_rejected_by_name(changes, message):
         replace(TINY, **changes)
 
 
+def test_a_refusal_names_the_flags_to_change_and_where_the_other_value_came_from():
+    with pytest.raises(ValueError) as info:
+        replace(protocol.QUICK, eval_every=6250)  # 50,000 steps divide; the preset's checkpoint_every does not
+    assert str(info.value) == (
+        "checkpoint_every (10000) must be a multiple of eval_every (6250); change --protocol.checkpoint-every "
+        "or --protocol.eval-every (a value not given is the 'quick' preset's)"
+    )
+
+
 def test_a_config_survives_its_dict_form():
     assert ProtocolConfig.from_dict(TINY.to_dict()) == TINY
     with pytest.raises(ValueError, match=r"missing \['tau'\]"):

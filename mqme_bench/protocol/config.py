@@ -81,34 +81,37 @@ class ProtocolConfig:
         for name in positive:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+                raise ValueError(f"{name} must be an int >= 1, got {value!r}{self._fix(name)}")
         if not isinstance(self.learning_starts, int) or self.learning_starts < 0:
-            raise ValueError(f"learning_starts must be an int >= 0, got {self.learning_starts!r}")
+            raise ValueError(f"learning_starts must be an int >= 0, got {self.learning_starts!r}"
+                             f"{self._fix('learning_starts')}")  # fmt: skip
         if self.learning_starts >= self.total_steps:
             raise ValueError(
                 f"learning_starts ({self.learning_starts}) must be below total_steps ({self.total_steps}): "
-                "SAC would never make a gradient update"
+                f"SAC would never make a gradient update{self._fix('learning_starts', 'total_steps')}"
             )
         if not self.hidden_sizes or any(not isinstance(h, int) or h < 1 for h in self.hidden_sizes):
-            raise ValueError(f"hidden_sizes must be a non-empty tuple of ints >= 1, got {self.hidden_sizes!r}")
+            raise ValueError(f"hidden_sizes must be a non-empty tuple of ints >= 1, got {self.hidden_sizes!r}"
+                             f"{self._fix('hidden_sizes')}")  # fmt: skip
         for name, lo, hi in (("learning_rate", 0, 1), ("tau", 0, 1), ("gamma", 0, 1), ("init_temperature", 0, 1e6)):
             value = getattr(self, name)
             if not lo < value <= hi:
-                raise ValueError(f"{name} must lie in ({lo}, {hi}], got {value!r}")
-        if self.eval_every % self.n_envs:
-            raise ValueError(f"eval_every ({self.eval_every}) must be a multiple of n_envs ({self.n_envs})")
-        if self.total_steps % self.eval_every:
-            raise ValueError(f"total_steps ({self.total_steps}) must be a multiple of eval_every ({self.eval_every})")
-        if self.checkpoint_every % self.eval_every:
-            raise ValueError(
-                f"checkpoint_every ({self.checkpoint_every}) must be a multiple of eval_every ({self.eval_every})"
-            )
+                raise ValueError(f"{name} must lie in ({lo}, {hi}], got {value!r}{self._fix(name)}")
+        for big, small in (("eval_every", "n_envs"), ("total_steps", "eval_every"), ("checkpoint_every", "eval_every")):
+            if getattr(self, big) % getattr(self, small):
+                raise ValueError(f"{big} ({getattr(self, big)}) must be a multiple of {small} "
+                                 f"({getattr(self, small)}){self._fix(big, small)}")  # fmt: skip
         if self.batch_size > min(self.buffer_size, self.total_steps):
             what = "total_steps" if self.total_steps < self.buffer_size else "buffer_size"
             raise ValueError(
                 f"batch_size ({self.batch_size}) exceeds {what} ({min(self.buffer_size, self.total_steps)}): "
-                "the replay buffer never holds that many transitions"
+                f"the replay buffer never holds that many transitions{self._fix('batch_size', what)}"
             )
+
+    def _fix(self, *names: str) -> str:
+        """The flags to change, and where values not given come from (appended to a refusal)."""
+        flags = " or ".join(f"--protocol.{n.replace('_', '-')}" for n in names)
+        return f"; change {flags} (a value not given is the {self.name.removesuffix('-custom')!r} preset's)"
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
