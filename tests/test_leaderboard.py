@@ -196,7 +196,9 @@ def test_the_build_is_deterministic_and_normalises_against_its_own_reference_row
     assert [p.relative_to(tmp_path / "a") for p in a] == [p.relative_to(tmp_path / "b") for p in b]
     assert all(x.read_bytes() == y.read_bytes() for x, y in zip(a, b))
     rows = _table(tmp_path / "a" / "README.md")
-    assert rows["xrlhf"][6] == "20 preferences" and rows["gt_sac"][6] == "none"
+    assert rows["xrlhf"]["labels"] == "20 preferences" and rows["gt_sac"]["labels"] == "none"
+    assert rows["xrlhf"]["held-out"] == HELD_OUT and rows["xrlhf"]["config"] == "quick-custom"
+    assert rows["xrlhf"]["datasets"] == "mqme-sweep-v0" and rows["random"]["datasets"] == "–"
     csv_rows = (tmp_path / "a" / "scores.csv").read_text().splitlines()
     assert len(csv_rows) == 1 + 15
     assert {p.name for p in (tmp_path / "a" / "plots").iterdir()} == {
@@ -204,9 +206,12 @@ def test_the_build_is_deterministic_and_normalises_against_its_own_reference_row
     }
 
 
-def _table(readme: Path) -> dict[str, list[str]]:
-    lines = [line for line in readme.read_text().splitlines() if line.startswith("| ") and " | " in line]
-    return {line.split(" | ")[0].strip("| "): [c.strip(" |") for c in line.split(" | ")] for line in lines[1:]}
+def _table(readme: Path) -> dict[str, dict[str, str]]:
+    """The first table of a built README: method -> column header -> cell."""
+    lines = [line for line in readme.read_text().splitlines() if line.startswith("| ")]
+    headers = [c.strip() for c in lines[0].strip("|").split("|")]
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in lines[1:]]
+    return {r[0]: dict(zip(headers, r)) for r in rows}
 
 
 def test_scores_are_normalised_against_the_groups_random_and_ground_truth_rows(tiny_board, tmp_path):
@@ -218,9 +223,10 @@ def test_scores_are_normalised_against_the_groups_random_and_ground_truth_rows(t
     build.build(board, tmp_path / "out")
     rows = _table(tmp_path / "out" / "README.md")
     assert list(rows) == ["gt_sac", "xrlhf", "random"]  # ranked by mean final score
-    assert rows["gt_sac"][3] == "100.0" and rows["random"][3] == "0.0"
-    assert rows["xrlhf"][3] == f"{100 * (0.4 - 0.02) / (0.5 - 0.02):.1f}"
-    assert rows["xrlhf"][1] == "0.400 ± 0.158" and rows["xrlhf"][2].startswith("0.300 [")
+    assert rows["gt_sac"]["normalised"] == "100.0" and rows["random"]["normalised"] == "0.0"
+    assert rows["xrlhf"]["normalised"] == f"{100 * (0.4 - 0.02) / (0.5 - 0.02):.1f}"
+    assert rows["xrlhf"]["final eval_score (mean ± SE)"] == "0.400 ± 0.158"
+    assert rows["xrlhf"]["IQM [95 % CI]"].startswith("0.300 [")
 
 
 def test_an_incomplete_submission_is_listed_with_its_seeds_so_far_not_ranked(tiny_board, tmp_path):

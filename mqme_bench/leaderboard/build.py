@@ -51,6 +51,7 @@ from mqme_bench.results import Result, current_umask
 OUT_DIR: Final = Path("leaderboard")
 REFERENCE_METHODS: Final = ("gt_sac", "random")
 PLOT_KINDS: Final = ("curves", "final", "improvement", "tau")
+TEXT_COLUMNS: Final = ("method", "held-out", "config", "labels", "datasets", "seeds", "command")
 
 
 @dataclass(frozen=True)
@@ -276,14 +277,19 @@ def table_cells(group: Group, row: Row) -> dict[str, str]:
     """A ranked row's cells, by column header (the README and the page show the same)."""
     lo, hi = stats.bootstrap_ci(row.finals)
     acc = row.metric("pairwise_accuracy")
+    first = row.submission.first
+    learned_from = sorted({d.id for d in first.datasets if d.role != "test_demos"})
     return {
         "method": row.method,
+        "held-out": row.embodiment,
+        "config": row.config,
         "final eval_score (mean ± SE)": _pm(row.finals),
         "IQM [95 % CI]": f"{stats.iqm(row.finals):.3f} [{lo:.3f}, {hi:.3f}]",
         "normalised": _num(group.normalized(row), 1),
         "Kendall's tau": _pm(row.metric("kendall_tau")),
         "pairwise acc.": _num(None if acc is None else float(acc.mean())),
         "labels": row.labels,
+        "datasets": ", ".join(learned_from) or "–",
         "reward min": _num(row.reward_minutes, 1),
         "RL min": _num(row.rl_minutes, 1),
         "seeds": ",".join(map(str, row.seeds)),
@@ -347,7 +353,7 @@ def _readme(groups: Sequence[Group]) -> str:
             cells = [table_cells(group, r) for r in group.ranked]
             headers = list(cells[0])
             lines.append("| " + " | ".join(headers) + " |")
-            lines.append("|" + "|".join("---" if i == 0 else "---:" for i in range(len(headers))) + "|")
+            lines.append("|" + "|".join("---" if h in TEXT_COLUMNS else "---:" for h in headers) + "|")
             lines += ["| " + " | ".join(c[h] for h in headers) + " |" for c in cells]
             lines.append("")
             if group.random is None or group.oracle is None:
@@ -425,7 +431,7 @@ def _html(groups: Sequence[Group], plots: dict[str, bytes]) -> str:
                 c = {**c, "command": row.submission.manifest.command}
                 tds = []
                 for h in headers:
-                    cls = ' class="num"' if h not in ("method", "labels", "command", "seeds") else ""
+                    cls = "" if h in TEXT_COLUMNS else ' class="num"'
                     value = f"<code>{esc(c[h])}</code>" if h == "command" else esc(c[h])
                     tds.append(f'<td{cls} data-v="{esc(_sort_value(c[h]))}">{value}</td>')
                 parts.append("<tr>" + "".join(tds) + "</tr>")
