@@ -104,3 +104,16 @@ def test_filing_a_run_commits_it_with_the_rebuilt_table_even_when_plots_go(tmp_p
     left = subprocess.run([*git, "status", "--porcelain", "--", "leaderboard/plots", "leaderboard/README.md"],
                           capture_output=True, text=True, check=True).stdout  # fmt: skip
     assert left == "" and not list(out.glob("plots/*.png"))
+
+
+def test_the_sweep_reproduces_the_committed_random_row_from_scratch(tmp_path):
+    committed = ROOT / "leaderboard" / "submissions" / "random__mediumstick__quick"
+    cells = sweep.grid(["random"], ["mediumstick"], range(5), "quick")
+    outcomes = sweep.sweep(cells, submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=ROOT, progress=False)
+    assert [o.status for o in outcomes] == ["done"] * 5
+    again = tmp_path / "subs" / "random__mediumstick__quick"
+    assert (again / "manifest.json").read_bytes() == (committed / "manifest.json").read_bytes()
+    for seed in range(5):
+        old, new = (read_result(f / f"seed{seed}" / "result.json") for f in (committed, again))
+        same = ("curve", "config", "embodiment", "reward", "method")
+        assert [getattr(new, k) for k in same] == [getattr(old, k) for k in same]
