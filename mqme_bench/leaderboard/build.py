@@ -253,6 +253,9 @@ def plot_group(group: Group) -> dict[str, bytes]:
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no learned reward ranked in this group yet", ha="center", va="center",
+                transform=ax.transAxes, color="0.4")  # fmt: skip
     fig.tight_layout()
     out["tau"] = _figure_bytes(fig)
     return out
