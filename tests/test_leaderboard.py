@@ -246,9 +246,9 @@ def test_the_committed_leaderboard_is_what_build_makes_from_the_committed_submis
 def test_every_committed_submission_validates():
     folders = discover(ROOT / "leaderboard" / "submissions")
     assert folders, "no committed submissions"
-    for sub in folders:
+    for sub in folders:  # in full: each artefact rescored (about 3 s per seed)
         n = sum(1 for p in sub.iterdir() if p.is_dir())
-        validate(sub, rescore=False, seeds=min(n, 5))
+        validate(sub, rescore=True, seeds=min(n, 5))
 
 
 def test_the_committed_json_schemas_are_current_and_accept_committed_files():
