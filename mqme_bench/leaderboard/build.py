@@ -318,8 +318,9 @@ SUBMITTING: Final = """\
 3. **Validate and pack it**: `mqme-bench leaderboard submit leaderboard/submissions/<folder>` checks everything
    `validate` checks (schema, 5 distinct seeds, one config, dataset version and held-out embodiment, no label
    from the held-out embodiment, complete curves, and each artefact's reward metrics recomputed from the file) and
-   writes `<folder>.tar.gz`. Open a pull request that adds the folder; CI rebuilds this page with
-   `mqme-bench leaderboard build` and the build must leave the committed files unchanged.
+   writes `<folder>.tar.gz`. Then run `mqme-bench leaderboard build` and open a pull request that adds the
+   folder and the rebuilt `leaderboard/` files (or attach the archive to an issue); CI rebuilds this page from
+   the submissions and fails if that changes any committed file.
 
 Only results count: the rank is the final `eval_score` of SAC on the held-out embodiment, trained on your
 reward. Rows with fewer than 5 seeds are listed under "seeds so far" and not ranked.
