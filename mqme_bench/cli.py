@@ -214,6 +214,13 @@ def _sweep(args: argparse.Namespace) -> int:
                        sweep.parse_seeds(args.seeds), args.config, args.method_args)  # fmt: skip
     if args.jobs is not None and args.jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.dry_run:
+        from mqme_bench.leaderboard.submission import seed_finished
+
+        for c in cells:
+            done = seed_finished(args.submissions, c.method, c.embodiment, c.label, c.seed)
+            print(f"{'filed' if done else 'to run':7s} {c.name}: {' '.join(c.command())}")
+        return 0
     outcomes = sweep.sweep(
         cells, submissions=args.submissions, runs=args.runs, repo=args.repo, backend=args.backend, jobs=args.jobs,
         address=args.address, reuse_rewards=args.reuse_rewards,
@@ -356,6 +363,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--method-args", nargs=argparse.REMAINDER, default=[],
                     help="everything after it goes to every method file, "
                          "e.g. --method-args --protocol.total-steps 2000")  # fmt: skip
+    sw.add_argument("--dry-run", action="store_true", help="list the grid's runs and commands, run nothing")
     sw.add_argument(
         "--rebuild",
         type=Path,

@@ -42,6 +42,22 @@ def test_the_grid_runs_method_by_method_and_reads_its_arguments():
             call(bad)
 
 
+def test_a_dry_run_lists_the_grid_with_what_is_filed():
+    done = subprocess.run(["mqme-bench", "sweep", "--methods", "random,xrlhf", "--seeds", "0-1", "--holdout", "all",
+                           "--submissions", str(ROOT / "leaderboard" / "submissions"), "--dry-run"],
+                          capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    lines = done.stdout.splitlines()
+    assert done.returncode == 0 and len(lines) == 2 * 2 * 4
+    assert (
+        "filed   random__mediumstick__quick__seed0: python algorithms/random_policy.py --config quick --embodiment "
+        "mediumstick --seed 0" in lines
+    )
+    assert (
+        "to run  xrlhf__gripper__quick__seed1: python algorithms/xrlhf.py --config quick --embodiment gripper --seed 1"
+        in lines
+    )
+
+
 def test_finished_runs_are_skipped_and_a_failure_is_retried_once_then_reported(tmp_path):
     common = {"submissions": tmp_path / "subs", "runs": tmp_path / "runs", "repo": ROOT, "progress": False}
     cells = sweep.grid(["gt_sac"], ["longstick"], [0], "quick", _short(100, 50))
