@@ -622,19 +622,29 @@ def write_result(result: Result, path: str | os.PathLike, overwrite: bool = Fals
     validate(data, f"result for {path}")
     if not overwrite:
         check_writable(path)
+    write_atomic(path, (json.dumps(data, indent=2, allow_nan=False) + "\n").encode())
+    return path
+
+
+def write_atomic(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path``, sync it, then rename it over ``path``.
+
+    A reader never sees half a file; a link at ``path`` is replaced, never written through; the
+    file gets the umask's permissions (``mkstemp`` alone makes 0600).
+    """
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(json.dumps(data, indent=2, allow_nan=False) + "\n")
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes 0600; results are for colleagues to read
+        os.chmod(tmp, 0o666 & ~current_umask())
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
-    return path
 
 
 def current_umask() -> int:

@@ -35,7 +35,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,7 +43,7 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
-from mqme_bench.results import current_umask
+from mqme_bench.results import write_atomic
 
 FORMAT: Final = "mqme-reward"
 FORMAT_VERSION: Final = "1"
@@ -138,18 +137,7 @@ def save_reward(
     onnx.checker.check_model(model)
     data = model.SerializeToString(deterministic=True)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~current_umask())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    write_atomic(path, data)
     if check_frames is None:
         check_frames = np.random.default_rng(0).integers(0, 256, (8, frame_size, frame_size, 3), dtype=np.uint8)
     with torch.no_grad():

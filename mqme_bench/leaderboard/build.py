@@ -42,11 +42,10 @@ from mqme_bench.leaderboard.submission import (
     SEEDS,
     SUBMISSIONS_DIR,
     Submission,
-    SubmissionError,
     discover,
     validate,
 )
-from mqme_bench.results import Result, current_umask
+from mqme_bench.results import Result, write_atomic
 
 OUT_DIR: Final = Path("leaderboard")
 REFERENCE_METHODS: Final = ("gt_sac", "random")
@@ -139,13 +138,8 @@ def load_rows(root: str | os.PathLike = SUBMISSIONS_DIR, rescore: bool = False) 
     rows = []
     for folder in discover(root):
         n = sum(1 for p in folder.iterdir() if p.is_dir() and SEED_DIR.match(p.name))
-        try:
-            sub = validate(folder, rescore=rescore, seeds=SEEDS)
-            rows.append(Row(sub, complete=True))
-        except SubmissionError:
-            if not 0 < n < SEEDS:
-                raise
-            rows.append(Row(validate(folder, rescore=rescore, seeds=n), complete=False))
+        complete = not 0 < n < SEEDS  # 1 to 4 seed folders: work in progress, validated as far as it goes
+        rows.append(Row(validate(folder, rescore=rescore, seeds=SEEDS if complete else n), complete=complete))
     return rows
 
 
@@ -481,21 +475,6 @@ def _csv(rows: Sequence[Row]) -> str:
     return buffer.getvalue()
 
 
-def _write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.is_symlink():
-        path.unlink()
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o666 & ~current_umask())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 def build(
     submissions: str | os.PathLike = SUBMISSIONS_DIR, out: str | os.PathLike = OUT_DIR, *, rescore: bool = False
 ) -> list[Path]:
@@ -523,7 +502,7 @@ def build(
                 stale.unlink()
     for path, data in files.items():
         if not path.is_file() or path.read_bytes() != data:
-            _write(path, data)
+            write_atomic(path, data)
     return sorted(files)
 
 

@@ -39,7 +39,6 @@ import json
 import math
 import os
 import re
-import stat
 import tarfile
 import tempfile
 from collections.abc import Mapping, Sequence
@@ -139,23 +138,6 @@ def manifest_for(method: str, method_file: Path, command: str, repo: Path, descr
     return Manifest(method, description or describe(method_file), rel, {"path": rel, "sha256": digest}, command)
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.is_symlink():
-        path.unlink()  # write the folder's own file, never through a link
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~results.current_umask())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 def manifest_json(manifest: Manifest) -> bytes:
     return (json.dumps(manifest.to_dict(), indent=2) + "\n").encode()
 
@@ -180,11 +162,11 @@ def file_seed(
     manifest_path = folder / MANIFEST_FILE
     if not manifest_path.is_file():
         manifest = manifest_for(method, repo / command[1], " ".join(command), repo, DESCRIPTIONS.get(method))
-        _write_atomic(manifest_path, manifest_json(manifest))
+        results.write_atomic(manifest_path, manifest_json(manifest))
         written.append(manifest_path)
     for name, data in files.items():
         path = folder / f"seed{seed}" / name
-        _write_atomic(path, data)
+        results.write_atomic(path, data)
         written.append(path)
     return written
 
@@ -497,10 +479,3 @@ def discover(root: str | os.PathLike = SUBMISSIONS_DIR) -> list[Path]:
     if not root.is_dir():
         return []
     return sorted(p for p in root.iterdir() if p.is_dir() and not p.is_symlink())
-
-
-def _is_regular(path: Path) -> bool:
-    try:
-        return stat.S_ISREG(path.lstat().st_mode)
-    except OSError:
-        return False

@@ -245,11 +245,6 @@ def _drop_checkpoints(folder: Path) -> None:
         folder.rmdir()  # only if nothing was set aside
 
 
-def _raise_if_fatal(path: Path, err: OSError) -> None:
-    if err.errno in _FATAL_ERRNOS:
-        raise CheckpointError(f"cannot read the checkpoint {path}: {err.strerror}; nothing was changed") from err
-
-
 def _set_aside(path: Path, err: BaseException) -> None:
     aside = path.with_name(path.name + _UNREADABLE)
     warnings.warn(f"setting aside the unreadable checkpoint {path} as {aside.name} ({err!r})", stacklevel=4)
