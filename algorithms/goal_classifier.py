@@ -59,9 +59,11 @@ class Args:
     """goal frames per training embodiment in G*"""
 
 
-PAPER = {"encoder": "resnet18", "frame_size": 112, "iterations": 6000, "positives": 4, "negatives": 56, "lr": 1e-5,
+PAPER = {"encoder": "resnet18", "frame_size": 112, "iterations": 6000, "positives": 32, "negatives": 448, "lr": 1e-5,
          "augment": True}  # fmt: skip
-"""The original's classifier run: ResNet18 at 112 px, 6,000 steps of 4 videos x (1 goal + 14 random frames)."""
+"""The paper's classifier run: ResNet18 at 112 px, 6,000 steps of 32 videos x (1 goal + 14 random frames).
+
+XIRL's own config has 4 videos per batch; the MQME paper's fork sets 32 for every network."""
 
 
 class Pixels(nn.Module):

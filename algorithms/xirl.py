@@ -82,11 +82,14 @@ PAPER = {
     "encoder": "resnet18",
     "frame_size": 112,
     "iterations": 4000,
+    "batch_videos": 32,
     "frames_per_video": 40,
     "lr": 1e-5,
     "augment": True,
 }
-"""The original's TCC run: ResNet18 + linear head at 112 px, 4,000 steps of 4 videos x 40 frames, Adam 1e-5."""
+"""The paper's TCC run: ResNet18 + linear head at 112 px, 4,000 steps of 32 videos x 40 frames, Adam 1e-5.
+
+XIRL's own config has 4 videos per batch; the MQME paper's fork sets 32 for every network."""
 
 
 class Pixels(nn.Module):

@@ -86,3 +86,23 @@ def test_bucket_batches_never_mix_buckets():
         assert len(batch) == 6 and len({i // 10 for i in batch}) == 1
         seen.add(int(batch[0]) // 10)
     assert seen == set(range(5))  # every bucket is visited
+
+
+@pytest.mark.parametrize(
+    ("name", "batch"),
+    [
+        ("xirl", {"batch_videos": 32, "frames_per_video": 40, "iterations": 4000}),
+        ("xirl_buckets", {"batch_videos": 32, "frames_per_video": 40, "iterations": 4000}),
+        ("goal_classifier", {"positives": 32, "negatives": 32 * 14, "iterations": 6000}),
+        ("xtriplets", {"triplets_per_batch": 32, "frames_per_video": 15, "iterations": 4000}),
+        ("xrlhf", {"pairs_per_batch": 10, "frames_per_video": None, "iterations": 4000}),
+        ("xprefs", {"pairs_per_batch": 10, "frames_per_video": None, "iterations": 4000}),
+    ],
+)
+def test_paper_presets_have_the_papers_batches(name, batch):
+    """The MQME paper: "all networks use a batch size of 32" (its fork's base config), ResNet18 at 112 px;
+    the preference learners take 10 pairs per step, every frame of both demos."""
+    algo = load(name)
+    args = {**vars(algo.Args()), **algo.PAPER}
+    assert {k: args[k] for k in batch} == batch
+    assert (args["encoder"], args["frame_size"]) == ("resnet18", 112)
