@@ -8,7 +8,9 @@ process with one torch thread, in the method's default run folder
 * a cell whose submission already holds a finished result is skipped (the grid continues
   where the files on disk stop);
 * a killed cell resumes from its run folder's checkpoints when the sweep runs again;
-* a failed cell is retried once (resuming), then reported with the end of its stderr.
+* a failed cell is retried once (resuming), then reported with the end of its stderr;
+* a cell whose submission already holds seeds made by another version of its method file is
+  refused before anything runs (the seeds of one submission share one file, by sha256).
 
 Each finished cell is copied into its submission folder
 ``<submissions>/<method>__<embodiment>__<config>/seed<k>/`` (``result.json``, plus the reward
@@ -27,6 +29,7 @@ submissions.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import subprocess
@@ -267,8 +270,10 @@ def sweep(
             outcomes.append(Outcome(cell, "skipped", note="already in its submission"))
         else:
             todo.append(cell)
-            if reuse_rewards is not None:
-                _seed_reward(cell, Path(reuse_rewards), runs / cell.name)
+    check_method_files(todo, root, repo)
+    if reuse_rewards is not None:
+        for cell in todo:
+            _seed_reward(cell, Path(reuse_rewards), runs / cell.name)
     jobs = jobs or os.cpu_count() or 1
     bar = tqdm(total=len(cells), initial=len(outcomes), desc="sweep", unit="run", disable=not progress)
     bar.set_postfix(failed=0)
@@ -289,6 +294,43 @@ def sweep(
         bar.set_postfix(failed=failed, last=f"{outcome.cell.name} {outcome.seconds / 60:.1f} min")
     bar.close()
     return outcomes
+
+
+def check_method_files(cells: Sequence[Cell], submissions: Path, repo: Path) -> None:
+    """``ValueError`` if a cell's submission holds seeds of a method file other than ``repo``'s (path or sha256).
+
+    The message names each such submission, the file its seeds were made with and the commit of
+    ``repo`` that has it, so the grid can be finished there (or the folder moved aside and rerun).
+    """
+    stale = []
+    for method, embodiment, label in sorted({(c.method, c.embodiment, c.label) for c in cells}):
+        path = submissions / submission.folder_name(method, embodiment, label) / submission.MANIFEST_FILE
+        if not path.is_file():
+            continue
+        made_with = submission.read_manifest(path).method_file
+        file = (ALGORITHMS_DIR / METHODS[method].file).as_posix()
+        here = hashlib.sha256((repo / file).read_bytes()).hexdigest()
+        if (made_with["path"], made_with["sha256"]) != (file, here):
+            commit = _commit_with(repo, made_with["path"], made_with["sha256"])
+            where = f"commit {commit[:12]} has it" if commit else "no commit of this checkout has it"
+            stale.append(f"{path.parent}: its seeds were made by {made_with['path']} with sha256 "
+                         f"{made_with['sha256'][:12]}... ({where}); this checkout's {file} is {here[:12]}...")  # fmt: skip
+    if stale:
+        raise ValueError(
+            "the seeds of one submission must come from one method file; run these cells from a checkout "
+            "of the commit named (git worktree add DIR COMMIT; mqme-bench sweep --repo DIR ...), or move "
+            "the folder aside to rerun all its seeds:\n  " + "\n  ".join(stale)
+        )
+
+
+def _commit_with(repo: Path, path: str, sha256: str) -> str | None:
+    """The newest commit of ``repo`` whose ``path`` has this sha256, or ``None`` (no git, no such commit)."""
+    log = subprocess.run(["git", "-C", str(repo), "log", "--format=%H", "--", path], capture_output=True, text=True)
+    for commit in log.stdout.split() if log.returncode == 0 else []:
+        blob = subprocess.run(["git", "-C", str(repo), "show", f"{commit}:{path}"], capture_output=True)
+        if blob.returncode == 0 and hashlib.sha256(blob.stdout).hexdigest() == sha256:
+            return commit
+    return None
 
 
 def _seed_reward(cell: Cell, source: Path, out: Path) -> None:

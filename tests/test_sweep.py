@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from mqme_bench import sweep
-from mqme_bench.leaderboard import build
+from mqme_bench.leaderboard import build, submission
 from mqme_bench.leaderboard.submission import validate
 from mqme_bench.results import read_result
 
@@ -69,6 +69,32 @@ def test_finished_runs_are_skipped_and_a_failure_is_retried_once_then_reported(t
     bad = sweep.grid(["gt_sac"], ["longstick"], [1], "quick", (*_short(100, 50), "--no-such-flag"))
     outcome = sweep.sweep(bad, **common)[0]
     assert outcome.status == "failed" and "attempt 2 failed" in outcome.note and "no-such-flag" in outcome.note
+
+
+def test_a_submission_is_never_continued_with_another_version_of_its_method_file(tmp_path):
+    repo, subs = tmp_path / "repo", tmp_path / "subs"
+    (repo / "algorithms").mkdir(parents=True)
+    method_file = repo / "algorithms" / "gt_sac.py"
+    method_file.write_bytes((ROOT / "algorithms" / "gt_sac.py").read_bytes())
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run([*git, "init", "-q"], check=True)
+    subprocess.run([*git, "add", "."], check=True)
+    subprocess.run([*git, "commit", "-qm", "the file seeds 0-2 were made with"], check=True)
+    first = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    cells = sweep.grid(["gt_sac"], ["longstick"], [3, 4], "quick", _short(100, 50))
+    manifest = submission.manifest_for("gt_sac", method_file, " ".join(cells[0].command("{seed}")), repo)
+    folder = subs / "gt_sac__longstick__quick-custom"
+    folder.mkdir(parents=True)
+    (folder / "manifest.json").write_bytes(submission.manifest_json(manifest))
+    sweep.check_method_files(cells, subs, repo)  # the same file: the grid continues
+
+    method_file.write_text(method_file.read_text() + "# an edit\n")
+    subprocess.run([*git, "commit", "-qam", "an edit"], check=True)
+    with pytest.raises(ValueError, match=rf"gt_sac__longstick__quick-custom: its seeds were made by algorithms/gt_sac.py "
+                                         rf"with sha256 {manifest.method_file['sha256'][:12]}\.\.\. \(commit "
+                                         rf"{first[:12]} has it\)"):  # fmt: skip
+        sweep.sweep(cells, submissions=subs, runs=tmp_path / "runs", repo=repo, progress=False)
+    assert not (tmp_path / "runs").exists()  # refused before anything ran
 
 
 def test_a_killed_sweep_resumes_its_run_from_the_checkpoint(tmp_path):
