@@ -217,9 +217,12 @@ def _sweep(args: argparse.Namespace) -> int:
     if args.dry_run:
         from mqme_bench.leaderboard.submission import seed_finished
 
+        todo = []
         for c in cells:
             done = seed_finished(args.submissions, c.method, c.embodiment, c.label, c.seed)
+            todo += [] if done else [c]
             print(f"{'filed' if done else 'to run':7s} {c.name}: {' '.join(c.command())}")
+        sweep.check_method_files(todo, Path(args.submissions), args.repo.resolve())
         return 0
     outcomes = sweep.sweep(
         cells, submissions=args.submissions, runs=args.runs, repo=args.repo, backend=args.backend, jobs=args.jobs,

@@ -95,6 +95,10 @@ def test_a_submission_is_never_continued_with_another_version_of_its_method_file
                                          rf"{first[:12]} has it\)"):  # fmt: skip
         sweep.sweep(cells, submissions=subs, runs=tmp_path / "runs", repo=repo, progress=False)
     assert not (tmp_path / "runs").exists()  # refused before anything ran
+    dry = subprocess.run(["mqme-bench", "sweep", "--methods", "gt_sac", "--seeds", "3-4", "--holdout", "longstick",
+                          "--repo", str(repo), "--submissions", str(subs), "--dry-run", "--method-args", *_short(100, 50)],
+                         capture_output=True, text=True)  # fmt: skip
+    assert dry.returncode != 0 and f"(commit {first[:12]} has it)" in dry.stderr and "Traceback" not in dry.stderr
 
 
 def test_a_killed_sweep_resumes_its_run_from_the_checkpoint(tmp_path):
