@@ -313,8 +313,8 @@ def check_method_files(cells: Sequence[Cell], submissions: Path, repo: Path) -> 
         if (made_with["path"], made_with["sha256"]) != (file, here):
             commit = _commit_with(repo, made_with["path"], made_with["sha256"])
             where = f"commit {commit[:12]} has it" if commit else "no commit of this checkout has it"
-            stale.append(f"{path.parent}: its seeds were made by {made_with['path']} with sha256 "
-                         f"{made_with['sha256'][:12]}... ({where}); this checkout's {file} is {here[:12]}...")  # fmt: skip
+            made = f"{made_with['path']} with sha256 {made_with['sha256'][:12]}..."
+            stale.append(f"{path.parent}: its seeds were made by {made} ({where}); this checkout's is {here[:12]}...")
     if stale:
         raise ValueError(
             "the seeds of one submission must come from one method file; run these cells from a checkout "

@@ -90,14 +90,13 @@ def test_a_submission_is_never_continued_with_another_version_of_its_method_file
 
     method_file.write_text(method_file.read_text() + "# an edit\n")
     subprocess.run([*git, "commit", "-qam", "an edit"], check=True)
-    with pytest.raises(ValueError, match=rf"gt_sac__longstick__quick-custom: its seeds were made by algorithms/gt_sac.py "
-                                         rf"with sha256 {manifest.method_file['sha256'][:12]}\.\.\. \(commit "
-                                         rf"{first[:12]} has it\)"):  # fmt: skip
+    made = rf"algorithms/gt_sac.py with sha256 {manifest.method_file['sha256'][:12]}\.\.\."
+    with pytest.raises(ValueError, match=rf"quick-custom: its seeds were made by {made} \(commit {first[:12]} has it"):
         sweep.sweep(cells, submissions=subs, runs=tmp_path / "runs", repo=repo, progress=False)
     assert not (tmp_path / "runs").exists()  # refused before anything ran
     dry = subprocess.run(["mqme-bench", "sweep", "--methods", "gt_sac", "--seeds", "3-4", "--holdout", "longstick",
-                          "--repo", str(repo), "--submissions", str(subs), "--dry-run", "--method-args", *_short(100, 50)],
-                         capture_output=True, text=True)  # fmt: skip
+                          "--repo", str(repo), "--submissions", str(subs), "--dry-run",
+                          "--method-args", *_short(100, 50)], capture_output=True, text=True)  # fmt: skip
     assert dry.returncode != 0 and f"(commit {first[:12]} has it)" in dry.stderr and "Traceback" not in dry.stderr
 
 
