@@ -4,7 +4,7 @@ Run: ``pytest benchmarks/test_paper_cost.py --benchmark-enable -s`` (one torch t
 times the paper settings for a short budget and prints the rate, so a paper-config seed's
 cost is the sum of
 
-* reward learning: the method's paper iterations x images per iteration / images per second;
+* reward learning: the method's paper iterations x images per iteration / training images per second;
 * SAC: ``PAPER_STEPS`` x seconds per step after ``learning_starts`` (batch 1024, 1024 x 1024 MLPs);
 * the learned reward: one 112 px frame per environment step through the ResNet18 artefact.
 
@@ -42,24 +42,40 @@ def load(name: str):
 
 @pytest.fixture(scope="module", autouse=True)
 def one_thread():
-    threads = torch.get_num_threads()
+    """One torch thread and one numba thread, as ``--torch-threads 1`` sets them in a method run.
+
+    numba's OpenMP layer raises the process's OpenMP thread count to its own (one per core) when
+    the renderer first runs in parallel, and torch's intra-op pool follows it.
+    """
+    import numba
+
+    threads, numba_threads = torch.get_num_threads(), numba.get_num_threads()
     torch.set_num_threads(1)
+    numba.set_num_threads(1)
     yield
+    numba.set_num_threads(numba_threads)
     torch.set_num_threads(threads)
 
 
-@pytest.mark.parametrize("name", ["xirl", "xrlhf"])
+@pytest.mark.parametrize("name", ["xirl", "goal_classifier", "xrlhf", "xtriplets"])
 def test_paper_reward_learning_images_per_second(benchmark, name):
+    """Training images per second: a 2-iteration run minus a 1-iteration run, so data loading, the
+    goal embedding and the export cancel. XIRL-Buckets has XIRL's batch, XPrefs X-RLHF's."""
     algo = load(name)
-    args = replace(algo.Args(), **{**algo.PAPER, "iterations": 3})
-    args.run.progress = False
-    learned = benchmark.pedantic(lambda: algo.learn_reward(args, "cpu"), rounds=1)
-    rate = learned.images / benchmark.stats.stats.mean
-    per_iteration = learned.images / 3
-    benchmark.extra_info.update(images_per_s=rate, images_per_iteration=per_iteration)
-    hours = algo.PAPER["iterations"] * per_iteration / rate / 3600
-    print(f"\n{name} paper reward learning: {rate:.1f} images/s, {per_iteration:.0f} images per iteration, "
-          f"{algo.PAPER['iterations']} iterations -> {hours:.1f} h (3 iterations: data loading included)")  # fmt: skip
+
+    def learn(iterations: int) -> tuple[float, int]:
+        args = replace(algo.Args(), **{**algo.PAPER, "iterations": iterations})
+        args.run.progress = False
+        began = time.perf_counter()
+        learned = algo.learn_reward(args, "cpu")
+        return time.perf_counter() - began, learned.images
+
+    (t1, n1), (t2, n2) = benchmark.pedantic(lambda: (learn(1), learn(2)), rounds=1)
+    rate = (n2 - n1) / (t2 - t1)
+    benchmark.extra_info.update(images_per_s=rate, images_per_iteration=n2 - n1)
+    hours = algo.PAPER["iterations"] * (n2 - n1) / rate / 3600
+    print(f"\n{name} paper reward learning: {rate:.1f} training images/s, {n2 - n1} images per iteration, "
+          f"{algo.PAPER['iterations']} iterations -> {hours:.1f} h")  # fmt: skip
 
 
 def test_paper_artefact_inference_frames_per_second(benchmark, tmp_path):
