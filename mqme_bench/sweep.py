@@ -324,7 +324,7 @@ def check_method_files(cells: Sequence[Cell], submissions: Path, repo: Path) -> 
 
 
 def _commit_with(repo: Path, path: str, sha256: str) -> str | None:
-    """The newest commit of ``repo`` whose ``path`` has this sha256, or ``None`` (no git, no such commit)."""
+    """The newest commit of ``repo`` that wrote ``path`` with this sha256, or ``None`` (no git, no such commit)."""
     log = subprocess.run(["git", "-C", str(repo), "log", "--format=%H", "--", path], capture_output=True, text=True)
     for commit in log.stdout.split() if log.returncode == 0 else []:
         blob = subprocess.run(["git", "-C", str(repo), "show", f"{commit}:{path}"], capture_output=True)
