@@ -14,8 +14,6 @@ random warm-up, evaluation and set-up cancel.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -29,39 +27,14 @@ pytest.importorskip("stable_baselines3")
 from mqme_bench import protocol  # noqa: E402
 from mqme_bench.rewards import load_reward, save_reward  # noqa: E402
 
-ALGORITHMS = Path(__file__).resolve().parent.parent / "algorithms"
-
-
-def load(name: str):
-    spec = importlib.util.spec_from_file_location(f"paper_{name}", ALGORITHMS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """One torch thread and one numba thread, as ``--torch-threads 1`` sets them in a method run.
-
-    numba's OpenMP layer raises the process's OpenMP thread count to its own (one per core) when
-    the renderer first runs in parallel, and torch's intra-op pool follows it.
-    """
-    import numba
-
-    threads, numba_threads = torch.get_num_threads(), numba.get_num_threads()
-    torch.set_num_threads(1)
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(numba_threads)
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.mark.parametrize("name", ["xirl", "goal_classifier", "xrlhf", "xtriplets"])
-def test_paper_reward_learning_images_per_second(benchmark, name):
+def test_paper_reward_learning_images_per_second(benchmark, load_algorithm, name):
     """Training images per second: a 2-iteration run minus a 1-iteration run, so data loading, the
     goal embedding and the export cancel. XIRL-Buckets has XIRL's batch, XPrefs X-RLHF's."""
-    algo = load(name)
+    algo = load_algorithm(name)
 
     def learn(iterations: int) -> tuple[float, int]:
         args = replace(algo.Args(), **{**algo.PAPER, "iterations": iterations})
@@ -78,8 +51,8 @@ def test_paper_reward_learning_images_per_second(benchmark, name):
           f"{algo.PAPER['iterations']} iterations -> {hours:.1f} h")  # fmt: skip
 
 
-def test_paper_artefact_inference_frames_per_second(benchmark, tmp_path):
-    xirl = load("xirl")
+def test_paper_artefact_inference_frames_per_second(benchmark, load_algorithm, tmp_path):
+    xirl = load_algorithm("xirl")
     args = replace(xirl.Args(), **xirl.PAPER)
     module = xirl.DistanceToGoalReward(xirl.make_encoder(args, 32).eval(), torch.zeros(32), 1.0)
     path = tmp_path / "paper.onnx"

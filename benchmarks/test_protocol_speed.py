@@ -9,8 +9,6 @@ learning runs each method's own ``learn_reward`` at its quick settings for a few
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -24,31 +22,15 @@ from mqme_bench import data, protocol  # noqa: E402
 from mqme_bench.results import DatasetUsed, LabelsUsed  # noqa: E402
 from mqme_bench.rewards import load_reward, save_reward  # noqa: E402
 
-ALGORITHMS = Path(__file__).resolve().parent.parent / "algorithms"
+pytestmark = pytest.mark.usefixtures("one_thread")
 STEPS = 1200
 METHODS = ("goal_classifier", "xirl", "xirl_buckets", "xprefs", "xrlhf", "xtriplets")
 ITERATIONS = 30
 
 
-def load(name: str):
-    spec = importlib.util.spec_from_file_location(f"bench_{name}", ALGORITHMS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.mark.parametrize("name", METHODS)
-def test_reward_learning_images_per_second(benchmark, name):
-    algo = load(name)
+def test_reward_learning_images_per_second(benchmark, load_algorithm, name):
+    algo = load_algorithm(name)
     args = replace(algo.Args(), iterations=ITERATIONS)
     args.run.progress = False
     learned = benchmark.pedantic(lambda: algo.learn_reward(args, "cpu"), rounds=1)
@@ -56,9 +38,8 @@ def test_reward_learning_images_per_second(benchmark, name):
     benchmark.extra_info["images_per_s"] = learned.images / benchmark.stats.stats.mean
 
 
-def _quick_artefact(tmp_path: Path, size: int) -> Path:
-    """The quick encoder's distance-to-goal reward (random weights) as an artefact at ``size`` pixels."""
-    xirl = load("xirl")
+def _quick_artefact(xirl, tmp_path: Path, size: int) -> Path:
+    """``xirl``'s quick encoder (random weights) as a distance-to-goal artefact at ``size`` pixels."""
     args = replace(xirl.Args(), frame_size=size)
     module = xirl.DistanceToGoalReward(xirl.make_encoder(args, 32).eval(), torch.zeros(32), 1.0)
     path = tmp_path / f"quick{size}.onnx"
@@ -67,8 +48,8 @@ def _quick_artefact(tmp_path: Path, size: int) -> Path:
 
 
 @pytest.mark.parametrize("size", [64, 112])
-def test_reward_artefact_inference(benchmark, tmp_path, size):
-    reward = load_reward(_quick_artefact(tmp_path, size))
+def test_reward_artefact_inference(benchmark, load_algorithm, tmp_path, size):
+    reward = load_reward(_quick_artefact(load_algorithm("xirl"), tmp_path, size))
     frames = np.random.default_rng(0).integers(0, 255, (256, size, size, 3), dtype=np.uint8)
     benchmark.extra_info["frames_per_round"] = len(frames)
     benchmark(reward, frames)
@@ -87,8 +68,8 @@ def _config():
 
 
 @pytest.mark.parametrize("reward", ["ground_truth", "quick_artefact_64px"])
-def test_sac_steps(benchmark, tmp_path, reward):
-    learned = None if reward == "ground_truth" else load_reward(_quick_artefact(tmp_path, 64))
+def test_sac_steps(benchmark, load_algorithm, tmp_path, reward):
+    learned = None if reward == "ground_truth" else load_reward(_quick_artefact(load_algorithm("xirl"), tmp_path, 64))
     provenance = {}
     if learned is not None:
         demos = data.test_demos("mediumstick", progress=False)[:2]  # scoring kept out of the timing's way
