@@ -107,12 +107,13 @@ def test_a_killed_sweep_resumes_its_run_from_the_checkpoint(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "mqme_bench.cli", "sweep", *args], cwd=ROOT,
                             start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
     checkpoints = runs / "gt_sac__longstick__quick-custom__seed0" / "checkpoints"
+    complete = "step-" + "?" * 10  # not step-<steps>.tmp, a checkpoint still being written
     deadline = time.monotonic() + 300
-    while not any(checkpoints.glob("step-*")) and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.2)
+    while not any(checkpoints.glob(complete)) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its method process, mid-run
     proc.wait()
-    assert any(checkpoints.glob("step-*")), "no checkpoint was written before the kill"
+    assert any(checkpoints.glob(complete)), "no checkpoint was complete before the kill"
     assert not (subs / "gt_sac__longstick__quick-custom" / "seed0").exists()
     cells = sweep.grid(["gt_sac"], ["longstick"], [0], "quick", _short(300, 100))
     assert [o.status for o in sweep.sweep(cells, submissions=subs, runs=runs, repo=ROOT, progress=False)] == ["done"]
