@@ -235,8 +235,19 @@ def test_an_incomplete_submission_is_listed_with_its_seeds_so_far_not_ranked(tin
     _four_seeds(board / f"xrlhf__{HELD_OUT}__quick-custom")
     build.build(board, tmp_path / "out")
     readme = (tmp_path / "out" / "README.md").read_text()
-    assert "**Seeds so far**" in readme and "- `xrlhf`: seeds 0, 1, 2, 3 of 0-4" in readme
+    assert "**Seeds so far**" in readme and "- `xrlhf`: seeds 0, 1, 2, 3 (4 of 5); final eval_score" in readme
     assert not any(line.startswith("| xrlhf ") for line in readme.splitlines())
+
+
+def test_a_single_seed_so_far_is_shown_without_a_standard_error(tiny_board, tmp_path):
+    board = tmp_path / "submissions"
+    shutil.copytree(tiny_board, board)
+    for k in (1, 2, 3, 4):
+        shutil.rmtree(board / f"xrlhf__{HELD_OUT}__quick-custom" / f"seed{k}")
+    build.build(board, tmp_path / "out")
+    line = next(x for x in (tmp_path / "out" / "README.md").read_text().splitlines() if x.startswith("- `xrlhf`"))
+    assert line.startswith("- `xrlhf`: seed 0 (1 of 5); final eval_score ") and "±" not in line
+    assert "one seed: no standard error yet" in (tmp_path / "out" / "index.html").read_text()
 
 
 def test_the_committed_leaderboard_is_what_build_makes_from_the_committed_submissions():

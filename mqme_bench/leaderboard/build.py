@@ -270,6 +270,16 @@ def _pm(values: np.ndarray | None, digits: int = 3) -> str:
     return f"{m:.{digits}f} ± {se:.{digits}f}"
 
 
+def so_far(row: Row) -> str:
+    """An unranked row's line: its seeds, how many of the ``SEEDS`` it needs, and its mean final score.
+
+    One seed has no standard error, and the line says so rather than print ``± 0.000``.
+    """
+    n = len(row.seeds)
+    score = _pm(row.finals) if n > 1 else f"{float(row.finals[0]):.3f} (one seed: no standard error yet)"
+    return f"seed{'s' * (n > 1)} {', '.join(map(str, row.seeds))} ({n} of {SEEDS}); final eval_score {score} so far"
+
+
 def table_cells(group: Group, row: Row) -> dict[str, str]:
     """A ranked row's cells, by column header (the README and the page show the same)."""
     lo, hi = stats.bootstrap_ci(row.finals)
@@ -364,10 +374,7 @@ def _readme(groups: Sequence[Group]) -> str:
                 lines += [f"![{kind}](plots/{group.key}__{kind}.png)", ""]
         if group.in_progress:
             lines += ["**Seeds so far** (not ranked until 5 seeds are in):", ""]
-            for r in group.in_progress:
-                m, se = stats.mean_se(r.finals)
-                lines.append(f"- `{r.method}`: seeds {', '.join(map(str, r.seeds))} of 0-4; final eval_score "
-                             f"{m:.3f} ± {se:.3f} so far")  # fmt: skip
+            lines += [f"- `{r.method}`: {so_far(r)}" for r in group.in_progress]
             lines.append("")
     if not groups:
         lines += ["No submissions yet.", ""]
@@ -439,10 +446,7 @@ def _html(groups: Sequence[Group], plots: dict[str, bytes]) -> str:
                 parts.append(f'<img alt="{esc(kind)} plot" src="data:image/png;base64,{data}">')
         if group.in_progress:
             parts.append("<p><b>Seeds so far</b> (not ranked until 5 seeds are in):</p><ul>")
-            for r in group.in_progress:
-                m, se = stats.mean_se(r.finals)
-                parts.append(f"<li><code>{esc(r.method)}</code>: seeds {esc(', '.join(map(str, r.seeds)))}; "
-                             f"final eval_score {m:.3f} ± {se:.3f} so far</li>")  # fmt: skip
+            parts += [f"<li><code>{esc(r.method)}</code>: {esc(so_far(r))}</li>" for r in group.in_progress]
             parts.append("</ul>")
     if not groups:
         parts.append("<p>No submissions yet.</p>")
