@@ -210,7 +210,7 @@ def _reward_metrics(args: argparse.Namespace) -> int:
 def _sweep(args: argparse.Namespace) -> int:
     from mqme_bench import sweep
 
-    cells = sweep.grid(sweep.parse_methods(args.methods), sweep.parse_holdout(args.holdout),
+    cells = sweep.grid(sweep.parse_methods(args.methods, args.repo), sweep.parse_holdout(args.holdout),
                        sweep.parse_seeds(args.seeds), args.config, args.method_args)  # fmt: skip
     if args.jobs is not None and args.jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
@@ -347,7 +347,11 @@ def build_parser() -> argparse.ArgumentParser:
     from mqme_bench.leaderboard.submission import SUBMISSIONS_DIR
 
     sw = sub.add_parser("sweep", help="run methods x held-out embodiments x seeds; file each run as a submission")
-    sw.add_argument("--methods", default="gt_sac", help="comma-separated method names, or all (see mqme_bench.sweep)")
+    sw.add_argument(
+        "--methods",
+        default="gt_sac",
+        help="method names, comma-separated, or all; a name not shipped runs algorithms/<name>.py",
+    )
     sw.add_argument("--seeds", default="0-4", help="e.g. 0-4, 0,3 or 0-2,7")
     sw.add_argument("--holdout", default="mediumstick", help="held-out embodiment(s), comma-separated, or all")
     sw.add_argument("--config", choices=("quick", "paper"), default="quick")

@@ -25,12 +25,14 @@ submissions.
 
     mqme-bench sweep --methods gt_sac,xirl,xrlhf --seeds 0-4 --holdout mediumstick --config quick
     mqme-bench sweep --methods random,gt_sac --holdout all --jobs 2
+    mqme-bench sweep --methods my_reward --seeds 0-4   # algorithms/my_reward.py, a method of your own
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -81,6 +83,18 @@ METHODS: Final[dict[str, MethodSpec]] = {
 }
 """Every method the benchmark ships, by the name its results carry."""
 
+_OWN_METHOD: Final = re.compile(r"[a-z0-9]+(_[a-z0-9]+)*")
+"""A method file of one's own, ``algorithms/<name>.py``: lower-case letters, digits, single underscores."""
+
+
+def method_spec(name: str) -> MethodSpec:
+    """How to run ``name``: a shipped method (``METHODS``), else a method file of one's own that learns a reward.
+
+    A name that is not shipped runs ``algorithms/<name>.py`` (``docs/adding-a-method.md``), whose
+    results carry ``name`` (the file's name), as every learned method does.
+    """
+    return METHODS.get(name) or MethodSpec(f"{name}.py")
+
 
 def parse_seeds(text: str) -> list[int]:
     """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,3"`` -> [0, 3]; ``"0-2,7"`` -> [0, 1, 2, 7] (``ValueError`` otherwise)."""
@@ -99,15 +113,27 @@ def parse_seeds(text: str) -> list[int]:
     return out
 
 
-def parse_methods(text: str) -> list[str]:
-    """``"gt_sac,xrlhf"`` -> the names, checked against ``METHODS``; ``"all"``: every method but the null rows."""
+def parse_methods(text: str, repo: str | os.PathLike = ".") -> list[str]:
+    """``"gt_sac,xrlhf"`` -> the names; ``"all"``: every shipped method but the null rows.
+
+    A name is a shipped method (``METHODS``) or a method file of one's own, ``algorithms/<name>.py``
+    in the checkout ``repo``; anything else is a ``ValueError`` that lists the choices.
+    """
     if text == "all":
         return [m for m in METHODS if m not in ("pixel_distance", "nearest_goal", "untrained_distance",
                                                    "untrained_scalar")]  # fmt: skip
     names = [m.strip() for m in text.split(",") if m.strip()]
-    unknown = [m for m in names if m not in METHODS]
+    own = Path(repo) / ALGORITHMS_DIR
+
+    def known(name: str) -> bool:
+        return name in METHODS or (_OWN_METHOD.fullmatch(name) is not None and (own / f"{name}.py").is_file())
+
+    unknown = [m for m in names if not known(m)]
     if unknown or not names:
-        raise ValueError(f"--methods: unknown {unknown or text!r}; choose from {', '.join(METHODS)} (or all)")
+        raise ValueError(
+            f"--methods: unknown {unknown or text!r}; choose from {', '.join(METHODS)} (or all), or name a method "
+            f"file of your own, {own}/<name>.py (lower-case letters, digits and single underscores)"
+        )
     return list(dict.fromkeys(names))
 
 
@@ -146,7 +172,7 @@ class Cell:
 
     def command(self, seed: str | None = None) -> list[str]:
         """The command line a user types to run this cell (``seed`` replaces the seed, e.g. ``"{seed}"``)."""
-        spec = METHODS[self.method]
+        spec = method_spec(self.method)
         return [
             "python", f"{ALGORITHMS_DIR}/{spec.file}", *spec.args, "--config", self.config,
             "--embodiment", self.embodiment, "--seed", str(self.seed) if seed is None else seed, *self.extra,
@@ -154,7 +180,7 @@ class Cell:
 
     def files(self) -> tuple[str, ...]:
         """The files a finished run hands to its submission."""
-        if METHODS[self.method].reward == "learned":
+        if method_spec(self.method).reward == "learned":
             return (submission.RESULT_FILE, submission.ARTEFACT_FILE)
         return (submission.RESULT_FILE,)
 
@@ -308,7 +334,7 @@ def check_method_files(cells: Sequence[Cell], submissions: Path, repo: Path) -> 
         if not path.is_file():
             continue
         made_with = submission.read_manifest(path).method_file
-        file = (ALGORITHMS_DIR / METHODS[method].file).as_posix()
+        file = (ALGORITHMS_DIR / method_spec(method).file).as_posix()
         here = hashlib.sha256((repo / file).read_bytes()).hexdigest()
         if (made_with["path"], made_with["sha256"]) != (file, here):
             commit = _commit_with(repo, made_with["path"], made_with["sha256"])
@@ -334,7 +360,7 @@ def _commit_with(repo: Path, path: str, sha256: str) -> str | None:
 
 
 def _seed_reward(cell: Cell, source: Path, out: Path) -> None:
-    if METHODS[cell.method].reward != "learned" or (out / "reward.json").exists():
+    if method_spec(cell.method).reward != "learned" or (out / "reward.json").exists():
         return
     cell_dir = source / cell.method / cell.embodiment / cell.label / f"seed{cell.seed}"
     names = ("reward.json", submission.ARTEFACT_FILE)

@@ -163,3 +163,21 @@ def test_the_sweep_reproduces_the_committed_random_row_from_scratch(tmp_path):
         old, new = (read_result(f / f"seed{seed}" / "result.json") for f in (committed, again))
         same = ("curve", "config", "embodiment", "reward", "method")
         assert [getattr(new, k) for k in same] == [getattr(old, k) for k in same]
+
+
+def test_a_method_file_of_ones_own_is_swept_and_filed_as_a_submission(tmp_path):
+    repo, subs = tmp_path / "repo", tmp_path / "subs"
+    (repo / "algorithms").mkdir(parents=True)
+    shutil.copyfile(ROOT / "algorithms" / "pixel_distance.py", repo / "algorithms" / "my_pixels.py")
+    assert sweep.parse_methods("gt_sac,my_pixels", repo) == ["gt_sac", "my_pixels"]
+    for bad in ("my_pixel", "My_Pixels", "my__pixels"):
+        with pytest.raises(ValueError, match=r"--methods: unknown \['.*'\].*algorithms/<name>\.py"):
+            sweep.parse_methods(bad, repo)
+    cells = sweep.grid(["my_pixels"], ["longstick"], [0], "quick", _short(100, 50))
+    assert cells[0].command()[:2] == ["python", "algorithms/my_pixels.py"]
+    outcomes = sweep.sweep(cells, submissions=subs, runs=tmp_path / "runs", repo=repo, progress=False)
+    assert [o.status for o in outcomes] == ["done"], [o.note for o in outcomes]
+    sub = validate(subs / "my_pixels__longstick__quick-custom", seeds=1)
+    assert sub.manifest.method == "my_pixels" and sub.manifest.method_file["path"] == "algorithms/my_pixels.py"
+    assert sub.manifest.description.startswith("Raw-pixel distance to the goal set")
+    assert sub.results[0].method == "my_pixels"

@@ -307,12 +307,13 @@ SUBMITTING: Final = """\
 ## Submitting a result
 
 1. **Run your method on the `quick` (or `paper`) protocol config over 5 seeds, 0-4**, holding out the embodiment
-   of the row you compete on (MediumStick by default). A method in this repository is one file in `algorithms/`
-   (see `docs/adding-a-method.md`); the sweep runs it and files each finished seed as a submission:
+   of the row you compete on (MediumStick by default). A method is one file, `algorithms/<name>.py` (see
+   `docs/adding-a-method.md`); the sweep runs a shipped method or a file of your own by its name and files each
+   finished seed as a submission:
 
-       mqme-bench sweep --methods xrlhf --seeds 0-4 --holdout mediumstick --config quick
+       mqme-bench sweep --methods <name> --seeds 0-4 --holdout mediumstick --config quick
 
-   A method of your own runs with its own command; copy each seed's run folder files into the layout below.
+   A method run some other way files its run folders' files into the layout below by hand.
 2. **A submission is a folder** `leaderboard/submissions/<method>__<embodiment>__<config>/` holding
    `manifest.json` and, per seed, `seed<k>/result.json` (the results file the protocol writes, schema
    `mqme-bench leaderboard schema`) and `seed<k>/reward.onnx` (the reward artefact it trained on; learned rewards
