@@ -231,6 +231,11 @@ def run_cell(cell: Cell, repo: str, runs: str, retries: int = 1) -> Outcome:
         note = f"attempt {attempt + 1} failed (exit {done.returncode}): {done.stderr.strip()[-1500:]}"
     if not _finished(out / submission.RESULT_FILE):
         return Outcome(cell, "failed", note=note or "no finished result", seconds=time.perf_counter() - started)
+    missing = [name for name in cell.files() if not (out / name).is_file()]
+    if missing:  # a method file of one's own that learns no reward
+        note = f"finished without {', '.join(missing)} in {out}: a method of your own learns a reward"
+        note += " (see docs/adding-a-method.md)"
+        return Outcome(cell, "failed", note=note, seconds=time.perf_counter() - started)
     files = {name: (out / name).read_bytes() for name in cell.files()}
     retried = " (after a retry)" if note else ""
     return Outcome(cell, "done", files, note=f"finished{retried}", seconds=time.perf_counter() - started)

@@ -181,3 +181,13 @@ def test_a_method_file_of_ones_own_is_swept_and_filed_as_a_submission(tmp_path):
     assert sub.manifest.method == "my_pixels" and sub.manifest.method_file["path"] == "algorithms/my_pixels.py"
     assert sub.manifest.description.startswith("Raw-pixel distance to the goal set")
     assert sub.results[0].method == "my_pixels"
+
+
+def test_a_method_file_of_ones_own_that_learns_no_reward_fails_with_what_is_missing(tmp_path):
+    repo = tmp_path / "repo"
+    (repo / "algorithms").mkdir(parents=True)
+    shutil.copyfile(ROOT / "algorithms" / "gt_sac.py", repo / "algorithms" / "my_sac.py")
+    cells = sweep.grid(["my_sac"], ["longstick"], [0], "quick", _short(100, 50))
+    [outcome] = sweep.sweep(cells, submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=repo, progress=False)
+    assert outcome.status == "failed" and "finished without reward.onnx" in outcome.note
+    assert not (tmp_path / "subs").exists() or not any((tmp_path / "subs").iterdir())
