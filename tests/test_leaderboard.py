@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import pickle
@@ -208,7 +209,9 @@ def test_the_build_is_deterministic_and_normalises_against_its_own_reference_row
 
 def _table(readme: Path) -> dict[str, dict[str, str]]:
     """The first table of a built README: method -> column header -> cell."""
-    lines = [line for line in readme.read_text().splitlines() if line.startswith("| ")]
+    text = readme.read_text().splitlines()
+    start = next(i for i, line in enumerate(text) if line.startswith("| "))
+    lines = [line for line in itertools.takewhile(lambda x: x.startswith("|"), text[start:]) if line.startswith("| ")]
     headers = [c.strip() for c in lines[0].strip("|").split("|")]
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in lines[1:]]
     return {r[0]: dict(zip(headers, r)) for r in rows}
@@ -227,6 +230,9 @@ def test_scores_are_normalised_against_the_groups_random_and_ground_truth_rows(t
     assert rows["xrlhf"]["normalised"] == f"{100 * (0.4 - 0.02) / (0.5 - 0.02):.1f}"
     assert rows["xrlhf"]["final eval_score (mean ± SE)"] == "0.400 ± 0.158"
     assert rows["xrlhf"]["IQM [95 % CI]"].startswith("0.300 [")
+    # the reference scores: SE = sd (ddof 1) / sqrt(5) = 0.0447 / 2.236 and 0.0707 / 2.236
+    readme = (tmp_path / "out" / "README.md").read_text()
+    assert f"| quick-custom | {HELD_OUT} | 0.020 ± 0.020 | 0.500 ± 0.032 |" in readme.split("## Reference scores")[1]
 
 
 def test_an_incomplete_submission_is_listed_with_its_seeds_so_far_not_ranked(tiny_board, tmp_path):

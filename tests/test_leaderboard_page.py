@@ -35,14 +35,17 @@ def test_the_page_shows_the_table_and_the_plots_without_a_network(tiny_board, tm
     assert dom.returncode == 0, dom.stderr
     assert dom.stdout.count('<table class="board"') == 1 and dom.stdout.count("<tr>") >= 4
     assert dom.stdout.count('src="data:image/png;base64,') == len(build.PLOT_KINDS)
+    assert dom.stdout.count('<table id="references">') == 1  # the random and ground-truth scores
 
     shot = tmp_path / "page.png"
     done = _chromium(f"--screenshot={shot}", "--window-size=1280,4000", page.as_uri())
     assert done.returncode == 0 and shot.is_file(), done.stderr
     pixels = iio.imread(shot)[..., :3]
-    header = np.all(pixels == HEADER_GREY, axis=-1).sum(axis=1) > 500  # screen rows crossed by the header band
-    assert header.sum() > 10, "the table header is not on the screenshot"
-    below = pixels[np.flatnonzero(header).max() :].astype(int)
+    header = np.flatnonzero(np.all(pixels == HEADER_GREY, axis=-1).sum(axis=1) > 500)  # rows crossing a header
+    assert len(header) > 10, "the table header is not on the screenshot"
+    gaps = np.flatnonzero(np.diff(header) > 1)
+    board_header_end = header[gaps[0]] if len(gaps) else header[-1]  # the first band (the reference table's is last)
+    below = pixels[board_header_end:].astype(int)
     colourful = (below.max(axis=-1) - below.min(axis=-1)) > 60  # the table is black on white and grey
     assert colourful.sum() > 5_000, "no plot colours below the table: the embedded plots did not render"
     blue = np.all(np.abs(below - PLOT_BLUE) <= 8, axis=-1)

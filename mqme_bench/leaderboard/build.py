@@ -303,6 +303,33 @@ def table_cells(group: Group, row: Row) -> dict[str, str]:
     }
 
 
+def reference_cells(groups: Sequence[Group]) -> list[dict[str, str]]:
+    """The 0 and 100 of each group's normalised score: its complete random and ``gt_sac`` rows' final scores.
+
+    One row per group that has either, by column header; a missing reference is ``"–"``.
+    """
+    out = []
+    for group in groups:
+        refs = {r.method: r for r in group.ranked if r.method in REFERENCE_METHODS}
+        if refs:
+            out.append({
+                "config": group.config,
+                "held-out": group.embodiment,
+                "random policy (mean ± SE)": _pm(refs["random"].finals) if "random" in refs else "–",
+                "ground-truth SAC (mean ± SE)": _pm(refs["gt_sac"].finals) if "gt_sac" in refs else "–",
+            })  # fmt: skip
+    return out
+
+
+REFERENCES: Final = (
+    "The 0 and 100 of the normalised score, per protocol config and held-out embodiment: the final "
+    f"`eval_score` of the random policy and of SAC on the ground-truth reward, over {SEEDS} seeds (their rows "
+    "above give the commands). A final score R normalises as `100 (R - R_random) / (R_gt - R_random)` with "
+    "these means (`mqme_bench.metrics.normalized_score(R, R_random, R_gt)`); 100 is ground-truth SAC, not a "
+    "ceiling."
+)
+
+
 SUBMITTING: Final = """\
 ## Submitting a result
 
@@ -377,6 +404,14 @@ def _readme(groups: Sequence[Group]) -> str:
             lines += ["**Seeds so far** (not ranked until 5 seeds are in):", ""]
             lines += [f"- `{r.method}`: {so_far(r)}" for r in group.in_progress]
             lines.append("")
+    references = reference_cells(groups)
+    if references:
+        headers = list(references[0])
+        lines += ["## Reference scores", "", REFERENCES, ""]
+        lines.append("| " + " | ".join(headers) + " |")
+        lines.append("|" + "|".join("---" if h in ("config", "held-out") else "---:" for h in headers) + "|")
+        lines += ["| " + " | ".join(c[h] for h in headers) + " |" for c in references]
+        lines.append("")
     if not groups:
         lines += ["No submissions yet.", ""]
     return "\n".join(lines)
@@ -417,7 +452,7 @@ def _html(groups: Sequence[Group], plots: dict[str, bytes]) -> str:
         '<html lang="en"><head><meta charset="utf-8"><title>mqme-bench leaderboard</title>',
         "<style>body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}"
         "table{border-collapse:collapse;font-size:14px;margin:1em 0}th,td{border:1px solid #ccc;padding:4px 8px}"
-        "th{background:#eee;cursor:pointer;user-select:none}td.num{text-align:right}"
+        "th{background:#eee}table.board th{cursor:pointer;user-select:none}td.num{text-align:right}"
         "img{max-width:100%;border:1px solid #ddd;margin:.5em 0}code{background:#f4f4f4}</style></head><body>",
         "<h1>mqme-bench leaderboard</h1>",
         "<p>Final <code>eval_score</code> of SAC trained on the held-out embodiment with each method's reward, "
@@ -449,6 +484,15 @@ def _html(groups: Sequence[Group], plots: dict[str, bytes]) -> str:
             parts.append("<p><b>Seeds so far</b> (not ranked until 5 seeds are in):</p><ul>")
             parts += [f"<li><code>{esc(r.method)}</code>: {esc(so_far(r))}</li>" for r in group.in_progress]
             parts.append("</ul>")
+    references = reference_cells(groups)
+    if references:
+        parts += ["<h2>Reference scores</h2>", f"<p>{esc(REFERENCES).replace('`', '')}</p>", '<table id="references">']
+        parts.append("<thead><tr>" + "".join(f"<th>{esc(h)}</th>" for h in references[0]) + "</tr></thead><tbody>")
+        for c in references:
+            tds = [f"<td>{esc(v)}</td>" if h in ("config", "held-out") else f'<td class="num">{esc(v)}</td>'
+                   for h, v in c.items()]  # fmt: skip
+            parts.append("<tr>" + "".join(tds) + "</tr>")
+        parts.append("</tbody></table>")
     if not groups:
         parts.append("<p>No submissions yet.</p>")
     parts += [f"<script>{_SORT_JS}</script>", "</body></html>", ""]
