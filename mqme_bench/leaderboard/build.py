@@ -359,6 +359,16 @@ reward. Rows with fewer than 5 seeds are listed under "seeds so far" and not ran
 """
 
 
+def _markdown_table(cells: Sequence[dict[str, str]]) -> list[str]:
+    """Rows of cells by column header as Markdown lines; ``TEXT_COLUMNS`` left-aligned, the rest right."""
+    headers = list(cells[0])
+    return [
+        "| " + " | ".join(headers) + " |",
+        "|" + "|".join("---" if h in TEXT_COLUMNS else "---:" for h in headers) + "|",
+        *("| " + " | ".join(c[h] for h in headers) + " |" for c in cells),
+    ]
+
+
 def _readme(groups: Sequence[Group]) -> str:
     lines = [
         "# mqme-bench leaderboard",
@@ -386,12 +396,7 @@ def _readme(groups: Sequence[Group]) -> str:
         )
         lines.append("")
         if group.ranked:
-            cells = [table_cells(group, r) for r in group.ranked]
-            headers = list(cells[0])
-            lines.append("| " + " | ".join(headers) + " |")
-            lines.append("|" + "|".join("---" if h in TEXT_COLUMNS else "---:" for h in headers) + "|")
-            lines += ["| " + " | ".join(c[h] for h in headers) + " |" for c in cells]
-            lines.append("")
+            lines += [*_markdown_table([table_cells(group, r) for r in group.ranked]), ""]
             if group.random is None or group.oracle is None:
                 lines += ["Normalised scores need complete `random` and `gt_sac` rows of this group.", ""]
             lines.append("Commands (one per seed, `{seed}` from the seeds column):")
@@ -406,12 +411,7 @@ def _readme(groups: Sequence[Group]) -> str:
             lines.append("")
     references = reference_cells(groups)
     if references:
-        headers = list(references[0])
-        lines += ["## Reference scores", "", REFERENCES, ""]
-        lines.append("| " + " | ".join(headers) + " |")
-        lines.append("|" + "|".join("---" if h in ("config", "held-out") else "---:" for h in headers) + "|")
-        lines += ["| " + " | ".join(c[h] for h in headers) + " |" for c in references]
-        lines.append("")
+        lines += ["## Reference scores", "", REFERENCES, "", *_markdown_table(references), ""]
     if not groups:
         lines += ["No submissions yet.", ""]
     return "\n".join(lines)
@@ -489,7 +489,7 @@ def _html(groups: Sequence[Group], plots: dict[str, bytes]) -> str:
         parts += ["<h2>Reference scores</h2>", f"<p>{esc(REFERENCES).replace('`', '')}</p>", '<table id="references">']
         parts.append("<thead><tr>" + "".join(f"<th>{esc(h)}</th>" for h in references[0]) + "</tr></thead><tbody>")
         for c in references:
-            tds = [f"<td>{esc(v)}</td>" if h in ("config", "held-out") else f'<td class="num">{esc(v)}</td>'
+            tds = [f"<td>{esc(v)}</td>" if h in TEXT_COLUMNS else f'<td class="num">{esc(v)}</td>'
                    for h, v in c.items()]  # fmt: skip
             parts.append("<tr>" + "".join(tds) + "</tr>")
         parts.append("</tbody></table>")
