@@ -256,6 +256,14 @@ def test_a_single_seed_so_far_is_shown_without_a_standard_error(tiny_board, tmp_
     assert "one seed: no standard error yet" in (tmp_path / "out" / "index.html").read_text()
 
 
+def test_a_method_keeps_its_colour_in_every_group_as_rows_and_methods_are_added():
+    references = build.method_colors(["gt_sac", "random"])  # a held-out embodiment with only its reference rows
+    full = build.method_colors(["gt_sac", "random", "xirl", "my_method", "goal_classifier", "zzz_method"])
+    assert references["gt_sac"] == full["gt_sac"] and full["random"] == (0.5, 0.5, 0.5, 1.0)
+    assert build.method_colors(["xirl", "goal_classifier"]).items() <= full.items()
+    assert len(set(full.values())) == len(full)  # distinct within a plot
+
+
 def test_the_committed_leaderboard_is_what_build_makes_from_the_committed_submissions():
     assert build.differences(ROOT / "leaderboard" / "submissions", ROOT / "leaderboard") == []
 

@@ -15,7 +15,7 @@ from mqme_bench.leaderboard import build
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="needs Chromium (apt-get install chromium; .ci/run does)")
 HEADER_GREY = (238, 238, 238)  # the table header's background, #eee
-PLOT_BLUE = (31, 119, 180)  # matplotlib's tab10 blue, the first method's colour
+PLOT_BLUE = (31, 119, 180)  # matplotlib's tab10 blue, ground-truth SAC's colour (build.method_colors)
 
 
 def _chromium(*args: str) -> subprocess.CompletedProcess:
@@ -49,4 +49,4 @@ def test_the_page_shows_the_table_and_the_plots_without_a_network(tiny_board, tm
     colourful = (below.max(axis=-1) - below.min(axis=-1)) > 60  # the table is black on white and grey
     assert colourful.sum() > 5_000, "no plot colours below the table: the embedded plots did not render"
     blue = np.all(np.abs(below - PLOT_BLUE) <= 8, axis=-1)
-    assert blue.sum() > 200, "the first method's curve colour is not on the page"
+    assert blue.sum() > 200, "ground-truth SAC's curve colour is not on the page"

@@ -29,7 +29,7 @@ import html
 import io
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
@@ -46,6 +46,7 @@ from mqme_bench.leaderboard.submission import (
     validate,
 )
 from mqme_bench.results import Result, write_atomic
+from mqme_bench.sweep import METHODS
 
 OUT_DIR: Final = Path("leaderboard")
 REFERENCE_METHODS: Final = ("gt_sac", "random")
@@ -168,22 +169,34 @@ def _figure_bytes(fig) -> bytes:
     return buffer.getvalue()
 
 
-def _colors(methods: Sequence[str]) -> dict[str, tuple[float, ...]]:
+def method_colors(methods: Iterable[str]) -> dict[str, tuple[float, ...]]:
+    """One RGBA colour per method, the same in every plot of the leaderboard and in every rebuild.
+
+    The random policy is grey; the shipped methods take the palette in ``sweep.METHODS`` order
+    (ground-truth SAC blue, XIRL orange, XIRL-Mixed green, ...), so their colours do not change as
+    rows are added; methods of one's own follow in name order. The palette is tab10 without its
+    grey, then tab20's light shades without theirs: 18 colours, then it repeats.
+    """
     import matplotlib
 
-    cmap = matplotlib.colormaps["tab10"]
-    return {m: cmap(i % 10) for i, m in enumerate(sorted(methods))}
+    names = sorted(set(methods))
+    tab10, tab20 = matplotlib.colormaps["tab10"], matplotlib.colormaps["tab20"]
+    palette = [tab10(i) for i in range(10) if i != 7] + [tab20(i) for i in range(1, 20, 2) if i != 15]
+    shipped = [m for m in METHODS if m != "random"]
+    order = shipped + [m for m in names if m not in METHODS]
+    colors = {m: palette[i % len(palette)] for i, m in enumerate(order)}
+    colors["random"] = (0.5, 0.5, 0.5, 1.0)
+    return {m: colors[m] for m in names}
 
 
-def plot_group(group: Group) -> dict[str, bytes]:
-    """The group's four plots as PNG bytes, by kind (``PLOT_KINDS``); ranked rows only."""
+def plot_group(group: Group, colors: dict[str, tuple[float, ...]]) -> dict[str, bytes]:
+    """The group's four plots as PNG bytes, by kind (``PLOT_KINDS``); ranked rows only, coloured by ``colors``."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     rows = group.ranked
-    colors = _colors([r.method for r in rows])
     title = f"held-out {group.embodiment}, {group.config} config, {SEEDS} seeds"
     out = {}
 
@@ -534,10 +547,11 @@ def build(
     """
     out = Path(out)
     groups = group_rows(load_rows(submissions, rescore=rescore))
+    colors = method_colors(row.method for group in groups for row in group.ranked)
     plots: dict[str, bytes] = {}
     for group in groups:
         if group.ranked:
-            plots.update({f"{group.key}__{k}": v for k, v in plot_group(group).items()})
+            plots.update({f"{group.key}__{k}": v for k, v in plot_group(group, colors).items()})
     files = {
         out / "README.md": _readme(groups).encode(),
         out / "index.html": _html(groups, plots).encode(),
