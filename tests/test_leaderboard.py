@@ -264,6 +264,12 @@ def test_a_method_keeps_its_colour_in_every_group_as_rows_and_methods_are_added(
     assert len(set(full.values())) == len(full)  # distinct within a plot
 
 
+def test_the_papers_held_out_embodiment_leads_the_committed_table():
+    groups = build.group_rows(build.load_rows(ROOT / "leaderboard" / "submissions"))
+    quick = [g.embodiment for g in groups if g.config == "quick"]
+    assert quick[0] == build.FIRST_HELD_OUT == "mediumstick" and quick[1:] == sorted(quick[1:])
+
+
 def test_the_committed_leaderboard_is_what_build_makes_from_the_committed_submissions():
     assert build.differences(ROOT / "leaderboard" / "submissions", ROOT / "leaderboard") == []
 

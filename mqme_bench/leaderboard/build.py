@@ -50,6 +50,8 @@ from mqme_bench.sweep import METHODS
 
 OUT_DIR: Final = Path("leaderboard")
 REFERENCE_METHODS: Final = ("gt_sac", "random")
+FIRST_HELD_OUT: Final = "mediumstick"
+"""The paper's held-out embodiment (the method files' default ``--embodiment``): its group leads each config."""
 PLOT_KINDS: Final = ("curves", "final", "improvement", "tau")
 TEXT_COLUMNS: Final = ("method", "held-out", "config", "labels", "datasets", "seeds", "command")
 
@@ -145,8 +147,11 @@ def load_rows(root: str | os.PathLike = SUBMISSIONS_DIR, rescore: bool = False) 
 
 
 def group_rows(rows: Sequence[Row]) -> list[Group]:
-    """Rows by (config, held-out embodiment), each group ranked by mean final score (best first)."""
-    keys = sorted({(r.config, r.embodiment) for r in rows})
+    """Rows by (config, held-out embodiment), each group ranked by mean final score (best first).
+
+    Groups are in config order, ``FIRST_HELD_OUT`` first within a config, then by embodiment name.
+    """
+    keys = sorted({(r.config, r.embodiment) for r in rows}, key=lambda k: (k[0], k[1] != FIRST_HELD_OUT, k[1]))
     groups = []
     for config, emb in keys:
         members = [r for r in rows if (r.config, r.embodiment) == (config, emb)]
