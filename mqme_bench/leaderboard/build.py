@@ -469,7 +469,8 @@ def _html(groups: Sequence[Group], plots: dict[str, bytes]) -> str:
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8"><title>mqme-bench leaderboard</title>',
         "<style>body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}"
-        "table{border-collapse:collapse;font-size:14px;margin:1em 0}th,td{border:1px solid #ccc;padding:4px 8px}"
+        "table{border-collapse:collapse;font-size:13px;margin:1em 0}th,td{border:1px solid #ccc;padding:4px 6px}"
+        "div.wide{overflow-x:auto}td code{overflow-wrap:anywhere}"
         "th{background:#eee}table.board th{cursor:pointer;user-select:none}td.num{text-align:right}"
         "img{max-width:100%;border:1px solid #ddd;margin:.5em 0}code{background:#f4f4f4}</style></head><body>",
         "<h1>mqme-bench leaderboard</h1>",
@@ -483,7 +484,7 @@ def _html(groups: Sequence[Group], plots: dict[str, bytes]) -> str:
         if group.ranked:
             cells = [table_cells(group, r) for r in group.ranked]
             headers = [*cells[0], "command"]
-            parts.append(f'<table class="board" id="{esc(group.key)}"><thead><tr>')
+            parts.append(f'<div class="wide"><table class="board" id="{esc(group.key)}"><thead><tr>')
             parts += [f"<th>{esc(h)}</th>" for h in headers]
             parts.append("</tr></thead><tbody>")
             for row, c in zip(group.ranked, cells):
@@ -494,7 +495,7 @@ def _html(groups: Sequence[Group], plots: dict[str, bytes]) -> str:
                     value = f"<code>{esc(c[h])}</code>" if h == "command" else esc(c[h])
                     tds.append(f'<td{cls} data-v="{esc(_sort_value(c[h]))}">{value}</td>')
                 parts.append("<tr>" + "".join(tds) + "</tr>")
-            parts.append("</tbody></table>")
+            parts.append("</tbody></table></div>")
             for kind in PLOT_KINDS:
                 data = base64.b64encode(plots[f"{group.key}__{kind}"]).decode()
                 parts.append(f'<img alt="{esc(kind)} plot" src="data:image/png;base64,{data}">')
