@@ -17,6 +17,7 @@ from conftest import edit, set_scores
 from mqme_bench.leaderboard import build, stats
 from mqme_bench.leaderboard.schema import schema_files
 from mqme_bench.leaderboard.submission import SubmissionError, discover, pack, validate
+from mqme_bench.metrics import normalized_score
 
 ROOT = Path(__file__).resolve().parent.parent
 HELD_OUT = "longstick"  # the tiny_board fixture's (conftest.py)
@@ -174,7 +175,7 @@ def test_the_statistics_match_a_hand_computed_example():
     assert stats.iqm(x) == pytest.approx(0.3)  # 25 % of 5 runs trimmed from each end: (0.2 + 0.3 + 0.4) / 3
     assert stats.probability_of_improvement([1, 2, 3], [2, 2, 2]) == pytest.approx(0.5)  # 0 + 1/2 + 1, over 3
     assert stats.probability_of_improvement([3, 4], [1, 2]) == 1.0
-    assert stats.normalized(0.3, random=0.1, oracle=0.5) == pytest.approx(50.0)
+    assert normalized_score(0.3, random_score=0.1, oracle_score=0.5) == pytest.approx(50.0)
     assert stats.bootstrap_ci([0.7] * 5) == pytest.approx((0.7, 0.7))
 
 

@@ -45,6 +45,7 @@ from mqme_bench.leaderboard.submission import (
     discover,
     validate,
 )
+from mqme_bench.metrics import normalized_score
 from mqme_bench.results import Result, write_atomic
 from mqme_bench.sweep import METHODS
 
@@ -131,9 +132,10 @@ class Group:
         return [r for r in self.rows if not r.complete]
 
     def normalized(self, row: Row) -> float | None:
-        if self.random is None or self.oracle is None:
+        """The row's mean final score on the normalised scale; None without both (distinct) references."""
+        if self.random is None or self.oracle is None or self.random == self.oracle:
             return None
-        return stats.normalized(float(np.mean(row.finals)), self.random, self.oracle)
+        return normalized_score(float(np.mean(row.finals)), self.random, self.oracle)
 
 
 def load_rows(root: str | os.PathLike = SUBMISSIONS_DIR, rescore: bool = False) -> list[Row]:
@@ -343,8 +345,8 @@ REFERENCES: Final = (
     "The 0 and 100 of the normalised score, per protocol config and held-out embodiment: the final "
     f"`eval_score` of the random policy and of SAC on the ground-truth reward, over {SEEDS} seeds (their rows "
     "above give the commands). A final score R normalises as `100 (R - R_random) / (R_gt - R_random)` with "
-    "these means (`mqme_bench.metrics.normalized_score(R, R_random, R_gt)`); 100 is ground-truth SAC, not a "
-    "ceiling."
+    "these means, which `mqme_bench.references.reference_scores(embodiment, config).normalize(R)` holds to the "
+    "last digit (a test keeps them equal); 100 is ground-truth SAC, not a ceiling."
 )
 
 

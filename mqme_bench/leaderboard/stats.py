@@ -89,10 +89,3 @@ def probability_of_improvement(x: ArrayLike, y: ArrayLike) -> float:
         diff = a[:, t, None] - b[None, :, t]
         per_task.append(float(np.mean((diff > 0) + 0.5 * (diff == 0))))
     return float(np.mean(per_task))
-
-
-def normalized(score: float, random: float, oracle: float) -> float | None:
-    """``100 (score - random) / (oracle - random)``: 0 is the random policy, 100 ground-truth SAC (None if equal)."""
-    if oracle == random:
-        return None
-    return 100.0 * (score - random) / (oracle - random)
