@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from mqme_bench import references
+from mqme_bench import EMBODIMENTS, references
 from mqme_bench.leaderboard import build
 from mqme_bench.references import REFERENCE_SCORES, reference_scores
 
@@ -36,7 +36,7 @@ def test_a_score_normalises_to_0_at_the_random_policy_and_100_at_ground_truth_sa
 
 
 def test_every_embodiment_has_quick_config_references():
-    assert {e for c, e in REFERENCE_SCORES if c == "quick"} == {"gripper", "shortstick", "mediumstick", "longstick"}
+    assert {e for c, e in REFERENCE_SCORES if c == "quick"} == set(EMBODIMENTS)
 
 
 @pytest.mark.parametrize(
