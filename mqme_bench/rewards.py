@@ -36,6 +36,7 @@ import hashlib
 import json
 import os
 import warnings
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
@@ -220,11 +221,11 @@ def load_reward(path: str | os.PathLike, threads: int = 1) -> LoadedReward:
         )
     if _checksum(model) != meta["sha256"]:
         raise ArtefactError(f"{path}: the checksum does not match: the file was modified or damaged after saving")
-    tensors = list(model.graph.initializer) + [
-        a.t for node in model.graph.node for a in node.attribute if a.type == onnx.AttributeProto.TENSOR
-    ]
-    if any(t.data_location == onnx.TensorProto.EXTERNAL for t in tensors):
-        raise ArtefactError(f"{path}: refers to external data files; an artefact must hold all its weights")
+    external = [t.name or "(unnamed)" for t in _tensors(model) if _is_external(t)]
+    if external:
+        raise ArtefactError(
+            f"{path}: tensor {external[0]!r} refers to an external data file; an artefact must hold all its weights"
+        )
     try:
         onnx.checker.check_model(model)
         frame_size = int(meta["frame_size"])
@@ -257,6 +258,60 @@ def load_reward(path: str | os.PathLike, threads: int = 1) -> LoadedReward:
         params=params,
         session=session,
     )
+
+
+def _is_external(tensor: Any) -> bool:
+    import onnx
+
+    return tensor.data_location == onnx.TensorProto.EXTERNAL or len(tensor.external_data) > 0
+
+
+def _tensors(model: Any) -> Iterator[Any]:
+    """Every ``TensorProto`` in ``model``, wherever it sits.
+
+    The graph's initializers and sparse initializers (values and indices), every node attribute
+    (``TENSOR``, ``TENSORS``, ``SPARSE_TENSOR(S)``), recursing into subgraphs (``GRAPH``,
+    ``GRAPHS``: the branches of ``If``, the bodies of ``Loop`` and ``Scan``), and the nodes and
+    attribute defaults of the model's local functions. onnxruntime reads an external tensor
+    from any of these places, so a check that misses one lets an artefact read a file.
+    """
+    import onnx
+
+    kinds = onnx.AttributeProto
+
+    def sparse(s: Any) -> Iterator[Any]:
+        yield s.values
+        yield s.indices
+
+    def attributes(attrs: Iterable[Any]) -> Iterator[Any]:
+        for a in attrs:
+            if a.type == kinds.TENSOR:
+                yield a.t
+            elif a.type == kinds.TENSORS:
+                yield from a.tensors
+            elif a.type == kinds.SPARSE_TENSOR:
+                yield from sparse(a.sparse_tensor)
+            elif a.type == kinds.SPARSE_TENSORS:
+                for s in a.sparse_tensors:
+                    yield from sparse(s)
+            elif a.type == kinds.GRAPH:
+                yield from graph(a.g)
+            elif a.type == kinds.GRAPHS:
+                for g in a.graphs:
+                    yield from graph(g)
+
+    def graph(g: Any) -> Iterator[Any]:
+        yield from g.initializer
+        for s in g.sparse_initializer:
+            yield from sparse(s)
+        for node in g.node:
+            yield from attributes(node.attribute)
+
+    yield from graph(model.graph)
+    for function in model.functions:
+        yield from attributes(function.attribute_proto)
+        for node in function.node:
+            yield from attributes(node.attribute)
 
 
 def _reject(name: str) -> float:

@@ -140,3 +140,68 @@ def test_an_artefact_holds_no_paths_of_the_machine_that_saved_it(saved, tmp_path
     again = tmp_path / "elsewhere" / "reward.onnx"
     assert save_reward(module, again, frame_size=SIZE, method="toy", kind="distance_to_goal",
                        params={"kappa": 1.0}) == sha  # fmt: skip
+
+
+def crafted_artefact(path, payload: str) -> None:
+    """A well-formed artefact (metadata, checksum recomputed) whose one constant lies in an external file ``secret``.
+
+    ``payload`` says where that tensor sits: inside both branches of an ``If``, in a sparse
+    initializer, or in a model-local function. onnxruntime would read ``secret`` from the working
+    directory and add its bytes to every reward.
+    """
+    import onnx
+    from onnx import TensorProto, helper
+
+    from mqme_bench import rewards
+
+    def external(name: str) -> TensorProto:
+        t = helper.make_tensor(name, TensorProto.FLOAT, [1], [0.0])
+        t.ClearField("float_data")
+        t.data_location = TensorProto.EXTERNAL
+        for key, value in (("location", "secret"), ("offset", "0"), ("length", "4")):
+            t.external_data.add(key=key, value=value)
+        return t
+
+    frames = helper.make_tensor_value_info("frames", TensorProto.UINT8, ["N", SIZE, SIZE, 3])
+    out = helper.make_tensor_value_info("rewards", TensorProto.FLOAT, ["N"])
+    axes = helper.make_tensor("axes", TensorProto.INT64, [3], [1, 2, 3])
+    nodes = [
+        helper.make_node("Cast", ["frames"], ["x"], to=TensorProto.FLOAT),
+        helper.make_node("ReduceSum", ["x", "axes"], ["sum"], keepdims=0),
+        helper.make_node("Add", ["sum", "leak"], ["rewards"]),
+    ]
+    initializers, sparse, functions, opsets = [axes], [], [], [helper.make_opsetid("", 17)]
+    if payload == "if_branch":
+        branch = lambda name: helper.make_graph(  # noqa: E731
+            [helper.make_node("Constant", [], [name], value=external(name + "_t"))], name, [],
+            [helper.make_tensor_value_info(name, TensorProto.FLOAT, [1])])  # fmt: skip
+        initializers.append(helper.make_tensor("cond", TensorProto.BOOL, [], [True]))
+        nodes.insert(0, helper.make_node("If", ["cond"], ["leak"], then_branch=branch("a"), else_branch=branch("b")))
+    elif payload == "sparse_initializer":
+        values = external("leak_values")
+        indices = helper.make_tensor("leak_indices", TensorProto.INT64, [1], [0])
+        sparse.append(helper.make_sparse_tensor(values, indices, [1]))
+        sparse[0].values.name = "leak"
+    elif payload == "function":
+        constant = helper.make_node("Constant", [], ["y"], value=external("f_t"))
+        functions.append(helper.make_function("local", "Leak", [], ["y"], [constant], [helper.make_opsetid("", 17)]))
+        opsets.append(helper.make_opsetid("local", 1))
+        nodes.insert(0, helper.make_node("Leak", [], ["leak"], domain="local"))
+    graph = helper.make_graph(nodes, "crafted", [frames], [out], initializer=initializers, sparse_initializer=sparse)
+    model = helper.make_model(graph, opset_imports=opsets, functions=functions)
+    meta = {"format": rewards.FORMAT, "format_version": rewards.FORMAT_VERSION, "frame_size": str(SIZE),
+            "method": "crafted", "kind": "scalar", "params": "{}", "sha256": ""}  # fmt: skip
+    for key, value in meta.items():
+        model.metadata_props.add(key="mqme_bench." + key, value=value)
+    next(p for p in model.metadata_props if p.key == "mqme_bench.sha256").value = rewards._checksum(model)
+    path.write_bytes(model.SerializeToString())
+    assert isinstance(onnx.load_from_string(path.read_bytes()), onnx.ModelProto)
+
+
+@pytest.mark.parametrize("payload", ["if_branch", "sparse_initializer", "function"])
+def test_an_artefact_with_external_data_anywhere_is_refused_before_anything_reads_it(tmp_path, monkeypatch, payload):
+    (tmp_path / "secret").write_bytes(np.float32(1e6).tobytes())
+    monkeypatch.chdir(tmp_path)
+    crafted_artefact(tmp_path / "reward.onnx", payload)
+    with pytest.raises(ArtefactError, match="external data file"):
+        load_reward(tmp_path / "reward.onnx")
