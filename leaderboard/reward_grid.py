@@ -64,6 +64,15 @@ def finished(out: Path) -> bool:
         return False
 
 
+def repository(root: Path) -> Path:
+    """The top of the git repository that holds the results folder ``root`` (created if missing)."""
+    root.mkdir(parents=True, exist_ok=True)
+    top = subprocess.run(["git", "-C", str(root), "rev-parse", "--show-toplevel"], capture_output=True, text=True)
+    if top.returncode != 0:
+        raise SystemExit(f"{root} is not inside a git repository: --commit needs one")
+    return Path(top.stdout.strip())
+
+
 def commit(repo: Path, paths: list[Path], message: str) -> None:
     """Commit only ``paths`` in ``repo``, retrying while another git process holds the index."""
     rel = [str(p.resolve().relative_to(repo)) for p in paths]
@@ -92,8 +101,7 @@ def main() -> int:
     if unknown:
         parser.error(f"unknown methods {unknown}; choose from {sorted(METHODS)}")
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
-    repo = Path(subprocess.run(["git", "-C", str(args.root.parent), "rev-parse", "--show-toplevel"],
-                               capture_output=True, text=True, check=True).stdout.strip())  # fmt: skip
+    repo = repository(args.root) if args.commit else None
 
     def one(cell: tuple[str, int]) -> str:
         method, seed = cell

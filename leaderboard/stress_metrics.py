@@ -12,7 +12,8 @@ For each ``<root>/<method>/<held-out>/<config>/seed<k>/reward.onnx`` (with its `
   almost like successes.
 
 Only the artefact is run (``load_reward``), never a method's code. A cell whose ``stress.json``
-names the artefact's sha256 is skipped. ``--commit`` commits each new file on its own.
+names the artefact's sha256 is skipped. ``--commit`` commits each new file on its own, in the
+repository that holds ``--root``.
 
     python leaderboard/stress_metrics.py --commit
 """
@@ -34,7 +35,7 @@ from mqme_bench.results import read_result
 from mqme_bench.rewards import load_reward
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from reward_grid import ROOT, commit
+from reward_grid import ROOT, commit, repository
 
 FORMAT: Final = "mqme-stress/1"
 NEAR_MISS: Final = "mqme-sweep-nearmiss-v0"
@@ -65,10 +66,17 @@ def main() -> int:
     parser.add_argument("--root", type=Path, default=ROOT / "leaderboard" / "results")
     parser.add_argument("--commit", action="store_true")
     parser.add_argument("--methods", default=None, help="comma-separated: only these methods' cells")
+    parser.add_argument("--embodiment", default=None, help="only the cells of this held-out embodiment")
+    parser.add_argument("--seed", type=int, default=None, help="only the cells of this seed")
     args = parser.parse_args()
     chosen = None if args.methods is None else set(args.methods.split(","))
+    repo = repository(args.root) if args.commit else None
     for record_path in sorted(args.root.glob("*/*/*/seed*/reward.json")):
         if chosen is not None and record_path.parents[3].name not in chosen:
+            continue
+        if args.embodiment is not None and record_path.parents[2].name != args.embodiment:
+            continue
+        if args.seed is not None and record_path.parent.name != f"seed{args.seed}":
             continue
         cell, artefact = record_path.parent, record_path.parent / "reward.onnx"
         out = cell / "stress.json"
@@ -81,8 +89,8 @@ def main() -> int:
         write_json(out, doc)
         taus = {k: round(v["kendall_tau"], 3) for k, v in doc["metrics"].items()}
         print(f"{cell.relative_to(args.root)}: {taus}", flush=True)
-        if args.commit:
-            commit(ROOT, [out], f"Stress metrics: {record.method} seed {record.seed} ({record.config['name']})")
+        if repo is not None:
+            commit(repo, [out], f"Stress metrics: {record.method} seed {record.seed} ({record.config['name']})")
     return 0
 
 
