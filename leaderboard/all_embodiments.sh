@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# The all-embodiment grid: every shipped method on every held-out embodiment, quick config, seeds 0-4.
+#
+#   leaderboard/all_embodiments.sh rewards   # the reward stage + stress metrics of every (method, embodiment, seed)
+#   leaderboard/all_embodiments.sh rl        # the RL stage, seed 0 of every (method, embodiment), then seed 1, ...
+#
+# Resumable: rerun it and finished cells are skipped, killed RL runs resume from their checkpoints.
+# Every finished cell is committed on its own (results, stress metrics, submissions and the
+# rebuilt leaderboard). The cells run from a worktree of one fixed commit ($GRID_COMMIT), so
+# that work committed to this checkout while the grid runs never changes the code it reads:
+# the seeds of one submission come from one method file and one library. Two cells at a time
+# (one per core), each with one thread.
+set -euo pipefail
+MAIN=$(cd "$(dirname "$0")/.." && pwd)
+GRID_COMMIT=${GRID_COMMIT:-879001f1ca5e9014a23533cda978ca2e3604abe2}
+WT=${GRID_WORKTREE:-$(dirname "$MAIN")/mqme-grid-worktree}
+PYTHON=${PYTHON:-python}
+if [ ! -d "$WT" ]; then
+  git -C "$MAIN" worktree add --detach "$WT" "$GRID_COMMIT"
+fi
+[ "$(git -C "$WT" rev-parse HEAD)" = "$(git -C "$MAIN" rev-parse "$GRID_COMMIT")" ] \
+  || { echo "$WT is not at $GRID_COMMIT" >&2; exit 1; }
+export WT PYTHONPATH=$WT MQME_GRID_ROOT=$MAIN/leaderboard/results
+LEARNED=(xirl xirl_mixed goal_classifier xrlhf xprefs xtriplets xirl_buckets)
+NULL_ROWS=(pixel_distance nearest_goal untrained_distance untrained_scalar)
+HOLDOUTS=(gripper shortstick longstick)
+
+for dataset in mqme-sweep-v0 mqme-sweep-expert-v0 mqme-sweep-nearmiss-v0; do
+  "$PYTHON" -m mqme_bench.cli dataset build "$dataset" >/dev/null
+done
+
+case "${1:-}" in
+  rewards)
+    # One cell per line, seed-major so that seed 0 of every (method, embodiment) lands first.
+    for seed in 0 1 2 3 4; do
+      for emb in "${HOLDOUTS[@]}"; do
+        for method in "${LEARNED[@]}" "${NULL_ROWS[@]}"; do echo "$seed $emb $method"; done
+      done
+    done | xargs -P 2 -L 1 bash -c '
+      set -e
+      "$0" "$WT/leaderboard/reward_grid.py" --root "$MQME_GRID_ROOT" --embodiment "$2" --seeds "$1" \
+        --methods "$3" --jobs 1 --commit
+      "$0" "$WT/leaderboard/stress_metrics.py" --root "$MQME_GRID_ROOT" --methods "$3" --embodiment "$2" \
+        --seed "$1" --commit' "$PYTHON"
+    ;;
+  rl)
+    for seed in 0 1 2 3 4; do
+      "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods "$(IFS=,; echo "${LEARNED[*]}")" \
+        --holdout "$(IFS=,; echo "${HOLDOUTS[*]}")" --seeds "$seed" --config quick --jobs 2 \
+        --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" --reuse-rewards "$MQME_GRID_ROOT" \
+        --rebuild "$MAIN/leaderboard" --commit
+    done
+    ;;
+  *)
+    echo "usage: $0 rewards|rl" >&2
+    exit 2
+    ;;
+esac
