@@ -15,6 +15,7 @@ from __future__ import annotations
 import colorsys
 import math
 import os
+import re
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Final
@@ -65,6 +66,16 @@ BASE_COLORS: Final = {
     "red": lighten(_rgb(0xEE, 0x1F, 0x60), 1.7),
     "green": lighten(_rgb(0x85, 0x94, 0x38), 1.7),
 }
+_HEX_COLOR: Final = re.compile(r"#[0-9a-f]{6}")
+
+
+def base_color(colour: str) -> tuple[float, float, float]:
+    """RGB in [0, 1] of a colour name of ``COLOR_NAMES`` (``BASE_COLORS``) or of a ``"#rrggbb"`` string."""
+    if colour in BASE_COLORS:
+        return BASE_COLORS[colour]
+    return _rgb(int(colour[1:3], 16), int(colour[3:5], 16), int(colour[5:7], 16))
+
+
 GREY: Final = _rgb(162, 163, 175)
 BACKGROUND: Final = lighten(GREY, 4)
 WHITE: Final = (1.0, 1.0, 1.0)
@@ -82,8 +93,9 @@ class SceneStyle:
     Attributes:
         embodiment: lowercase embodiment name.
         debris_shapes: type of each debris.
-        debris_colors: colour name of each debris.
-        goal_color: colour name of the goal zone.
+        debris_colors: colour of each debris: a name of ``COLOR_NAMES`` (X-MAGICAL's palette) or
+            ``"#rrggbb"`` (any other colour, drawn as the base colour: fill, darker outline).
+        goal_color: colour of the goal zone, the same way (drawn lightened, outlined in the colour).
         view: ``"allo"`` (fixed camera on the arena) or ``"ego"`` (robot-centred, facing up).
     """
 
@@ -101,8 +113,8 @@ class SceneStyle:
             if name not in g.DEBRIS_SHAPES:
                 raise ValueError(f"unknown debris shape {name!r}; choose from {list(g.DEBRIS_SHAPES)}")
         for name in (*self.debris_colors, self.goal_color):
-            if name not in g.COLOR_NAMES:
-                raise ValueError(f"unknown colour {name!r}; choose from {list(g.COLOR_NAMES)}")
+            if name not in g.COLOR_NAMES and not (isinstance(name, str) and _HEX_COLOR.fullmatch(name)):
+                raise ValueError(f"unknown colour {name!r}; choose from {list(g.COLOR_NAMES)} or give '#rrggbb'")
         if len(self.debris_shapes) != g.NUM_DEBRIS or len(self.debris_colors) != g.NUM_DEBRIS:
             raise ValueError(f"need exactly {g.NUM_DEBRIS} debris shapes and colours")
 
@@ -161,13 +173,13 @@ def _compile_scene(style: SceneStyle) -> tuple[tuple, NDArray[np.float64]]:
     """Primitive tables for a scene (arena and goal first), and the eye centres ``(2, 2)``."""
     t = _Tables()
     t.polygons(F_WORLD, [g.rect_vertices(2 * g.ARENA_HALF, 2 * g.ARENA_HALF)], WHITE, GREY)
-    goal = BASE_COLORS[style.goal_color]
+    goal = base_color(style.goal_color)
     goal_box = g.rect_vertices(g.GOAL_RIGHT - g.GOAL_LEFT, g.GOAL_TOP - g.GOAL_BOTTOM)
     goal_box = goal_box + ((g.GOAL_LEFT + g.GOAL_RIGHT) / 2, (g.GOAL_BOTTOM + g.GOAL_TOP) / 2)
     t.polygons(F_WORLD, [goal_box], lighten(goal, 2), goal)
 
     for i, (shape, colour) in enumerate(zip(style.debris_shapes, style.debris_colors)):
-        base = BASE_COLORS[colour]
+        base = base_color(colour)
         geo = g.DEBRIS_GEOMETRY[shape]
         if shape == "circle":
             t.disc(F_DEBRIS + i, (0.0, 0.0), geo.circle_radius, base, darken(base))
