@@ -30,13 +30,14 @@ METHODS = {
     "xprefs": ("xprefs.py", []),
     "xtriplets": ("xtriplets.py", []),
     "xirl_buckets": ("xirl_buckets.py", []),
+    "xrlhf_robust": ("xrlhf_robust.py", []),
     # Null rows: no learning (algorithms/null_rewards.py)
     "pixel_distance": ("pixel_distance.py", []),
     "nearest_goal": ("null_rewards.py", ["--kind", "nearest_goal"]),
     "untrained_distance": ("null_rewards.py", ["--kind", "untrained_distance"]),
     "untrained_scalar": ("null_rewards.py", ["--kind", "untrained_scalar"]),
 }
-LEARNED = ("xirl", "xirl_mixed", "goal_classifier", "xrlhf", "xprefs", "xtriplets", "xirl_buckets")
+LEARNED = ("xirl", "xirl_mixed", "goal_classifier", "xrlhf", "xprefs", "xtriplets", "xirl_buckets", "xrlhf_robust")
 
 
 def seeds(text: str) -> list[int]:

@@ -1,14 +1,16 @@
 """The reward-quality table (the paper's Table 1) from a results tree, as Markdown.
 
 Reads ``<root>/<method>/<held-out>/<config>/seed<k>/reward.json`` (and ``stress.json`` where
-present) and prints two tables for one held-out embodiment and config:
+present) and prints two tables for one held-out embodiment and config, and a third over all of them:
 
 1. per method: Kendall's tau, pairwise accuracy and progress correlation on the held-out test
    demos, mean +- standard deviation over the seeds, the paper's values beside them, the
    reward-learning wall time and images per seed, and the command of a cell;
 2. per method: the gain over the best null row of the same kind of reward (distance to goal,
    or a scalar / probability), with its standard deviation over seeds, and the stress columns
-   (recoloured test demos, near misses, each training embodiment's test demos).
+   (recoloured test demos, near misses, each training embodiment's test demos);
+3. ``--readme`` only (``transfer_table``): per method, Kendall's tau on each held-out
+   embodiment's test demos and the mean over embodiments, with the stress sets' means.
 
     python leaderboard/reward_table.py --embodiment mediumstick --config quick
     python leaderboard/reward_table.py --readme README.md      # replace the table between its markers
@@ -24,6 +26,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from mqme_bench.data.splits import test_demos, training_embodiments
+from mqme_bench.envs.embodiments import EMBODIMENTS
 from mqme_bench.metrics import ground_truth_metrics
 from mqme_bench.results import Result, read_result
 from mqme_bench.rewards import load_reward
@@ -150,6 +153,48 @@ def table(root: Path, embodiment: str, config: str) -> str:
     return "\n".join(rows) + "\n\n" + "\n".join(gain_rows) + "\n"
 
 
+def transfer_table(root: Path, config: str) -> str:
+    """Kendall's tau of every method on each held-out embodiment's test demos (mean +- sd over seeds), and means.
+
+    A row's mean over embodiments (of the per-embodiment means) is given once every held-out
+    embodiment has a result; the recoloured and near-miss columns are means over the embodiments
+    whose stress metrics are in.
+    """
+    head = " | ".join(f"held-out {e}" for e in EMBODIMENTS)
+    rows = [
+        f"| method | {head} | mean over embodiments | recoloured (mean) | near-miss (mean) |",
+        "|---|" + "---:|" * (len(EMBODIMENTS) + 3),
+    ]
+    for method in [*LEARNED, *NULLS]:
+        per_emb = {e: cells(root, method, e, config) for e in EMBODIMENTS}
+        if not any(per_emb.values()):
+            continue
+        means, recoloured, near = [], [], []
+        texts = []
+        for emb, got in per_emb.items():
+            taus = [tau(r.reward_metrics) for r, _ in got]
+            texts.append(mean_sd(taus))
+            if taus:
+                means.append(statistics.mean(taus))
+            stress = [d["metrics"] for _, d in got if d is not None]
+            if stress:
+                recoloured.append(statistics.mean(tau(m["recoloured_test"]) for m in stress))
+                near.append(statistics.mean(tau(m["nearmiss_test"]) for m in stress if "nearmiss_test" in m))
+        overall = f"{statistics.mean(means):.3f}" if len(means) == len(EMBODIMENTS) else "–"
+        label = method if method in LEARNED else f"*null:* {method}"
+        stress_cells = [f"{statistics.mean(v):.3f} ({len(v)})" if v else "–" for v in (recoloured, near)]
+        rows.append(f"| {label} | " + " | ".join([*texts, overall, *stress_cells]) + " |")
+    return "\n".join(rows) + "\n"
+
+
+def _replace_block(doc: str, name: str, text: str) -> str:
+    start, end = f"<!-- {name}:start -->\n", f"<!-- {name}:end -->"
+    if start not in doc or end not in doc:
+        raise SystemExit(f"the README has no {start.strip()} ... {end} markers")
+    head, rest = doc.split(start, 1)
+    return head + start + text + rest[rest.index(end) :]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--root", type=Path, default=ROOT / "leaderboard" / "results")
@@ -161,12 +206,9 @@ def main() -> int:
     if args.readme is None:
         print(text, end="")
         return 0
-    start, end = "<!-- reward-table:start -->\n", "<!-- reward-table:end -->"
-    doc = args.readme.read_text()
-    if start not in doc or end not in doc:
-        parser.error(f"{args.readme} has no {start.strip()} ... {end} markers")
-    head, rest = doc.split(start, 1)
-    args.readme.write_text(head + start + text + rest[rest.index(end) :])
+    doc = _replace_block(args.readme.read_text(), "reward-table", text)
+    doc = _replace_block(doc, "reward-transfer", transfer_table(args.root, args.config))
+    args.readme.write_text(doc)
     print(f"wrote the reward-quality tables into {args.readme}")
     return 0
 

@@ -28,3 +28,13 @@ def test_the_readme_tables_match_the_committed_results():
     readme = (ROOT / "README.md").read_text()
     block = readme.split("<!-- reward-table:start -->\n", 1)[1].split("<!-- reward-table:end -->", 1)[0]
     assert block == text, "rerun: python leaderboard/reward_table.py --readme README.md"
+
+
+@pytest.mark.slow
+def test_the_readme_transfer_table_matches_the_committed_results():
+    module = _load_table_module()
+    text = module.transfer_table(ROOT / "leaderboard" / "results", "quick")
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("<!-- reward-transfer:start -->\n", 1)[1].split("<!-- reward-transfer:end -->", 1)[0]
+    assert block == text, "rerun: python leaderboard/reward_table.py --readme README.md"
+    assert "| held-out gripper | held-out shortstick | held-out mediumstick | held-out longstick |" in text
