@@ -171,7 +171,7 @@ def transfer_table(root: Path, config: str) -> str:
             continue
         means, recoloured, near = [], [], []
         texts = []
-        for emb, got in per_emb.items():
+        for got in per_emb.values():
             taus = [tau(r.reward_metrics) for r, _ in got]
             texts.append(mean_sd(taus))
             if taus:
