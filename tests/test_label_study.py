@@ -1,0 +1,49 @@
+"""The label-budget and teacher studies: every cell, the grid's own where they are the same, the teacher recorded."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mqme_bench.results import read_result
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def study():
+    spec = importlib.util.spec_from_file_location("label_study", ROOT / "leaderboard" / "label_study.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_studies_cover_every_setting_and_seed_seed_major(study):
+    budget = study.cells("budget")
+    assert len(budget) == 2 * 5 * 5 and budget[0][2] == 0 and budget[-1][2] == 4
+    assert {s for _, s, _ in budget} == {"n250", "n500", "n1000", "n2500", "n5000"}
+    teacher = study.cells("teacher")
+    assert {m for m, _, _ in teacher} == {"xrlhf"} and len(teacher) == len(study.TEACHERS) * 5
+
+
+def test_the_default_cells_are_the_reward_grids_own(study):
+    assert study.grid_cell("xprefs", "n5000", 3) == ROOT / "leaderboard/results/xprefs/mediumstick/quick/seed3"
+    assert study.grid_cell("xrlhf", "oracle", 0) == ROOT / "leaderboard/results/xrlhf/mediumstick/quick/seed0"
+    assert study.grid_cell("xrlhf", "n250", 0) is None and study.grid_cell("xrlhf", "mistake-0.1", 0) is None
+
+
+@pytest.mark.slow
+def test_a_teacher_cell_runs_xrlhf_unchanged_with_the_teacher_in_its_labels(study, tmp_path):
+    out = tmp_path / "cell"
+    command = study.argv("xrlhf", "myopic-0.9", 0, out)
+    command[command.index("mediumstick")] = "longstick"  # scored on LongStick's 50-step test demos: quicker
+    done = subprocess.run([*command, "--iterations", "2"], capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    result = read_result(out / "reward.json")
+    assert result.method == "xrlhf" and result.method_file.path == "algorithms/xrlhf.py"
+    assert result.labels[0].params["teacher"]["gamma"] == 0.9 and result.labels[0].count == 5000
