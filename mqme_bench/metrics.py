@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -25,6 +26,8 @@ from mqme_bench.envs.render import SceneStyle, get_renderer
 
 RewardFn = Callable[[NDArray[np.uint8]], ArrayLike]
 """A batched reward: frames ``(N, H, W, 3)`` uint8 -> rewards ``(N,)`` (any real dtype)."""
+MAX_BATCH_PIXELS: Final = 256 * 112 * 112
+"""Most pixels rendered for and handed to a reward at once: 256 frames of 112 x 112 (9.6 MB), fewer larger ones."""
 
 
 def apply_reward(reward_fn: RewardFn, frames: NDArray[np.uint8]) -> NDArray[np.float64]:
@@ -155,11 +158,12 @@ def predict_rewards(
     Frames are rendered from the world states at the reward's frame size (``reward_frame_size``:
     its ``frame_size`` attribute, else ``size``) with the environment's renderer in each episode's
     ``style(episode)`` (default: the datasets' scene), and handed to ``reward_fn`` ``batch`` at a
-    time, across episode boundaries.
+    time (fewer where ``batch`` frames would exceed ``MAX_BATCH_PIXELS``), across episode boundaries.
     """
     size = reward_frame_size(reward_fn, size)
     if batch < 1:
         raise ValueError(f"batch must be >= 1, got {batch}")
+    batch = max(1, min(batch, MAX_BATCH_PIXELS // size**2))
     out: list[NDArray[np.float64]] = [np.empty(0)] * len(episodes)
     by_style: dict[SceneStyle, list[int]] = {}
     for k, e in enumerate(episodes):

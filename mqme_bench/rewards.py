@@ -15,11 +15,16 @@ operators. The file's ``metadata_props`` carry
 |---|---|
 | ``mqme_bench.format`` | ``"mqme-reward"`` |
 | ``mqme_bench.format_version`` | ``"1"`` |
-| ``mqme_bench.frame_size`` | ``S`` in pixels |
+| ``mqme_bench.frame_size`` | ``S`` in pixels, 8 to ``MAX_FRAME_SIZE``, plain decimal digits |
 | ``mqme_bench.method`` | the method that learned it (``"xirl"``, ...) |
 | ``mqme_bench.kind`` | what the output is, one of ``KINDS`` (below) |
-| ``mqme_bench.params`` | JSON: the reward's constants (``kappa``, goal source, ...) |
-| ``mqme_bench.sha256`` | sha256 of the serialised model with this value empty: a damaged or edited file is refused |
+| ``mqme_bench.params`` | JSON object: the reward's constants (``kappa``, goal source, ...), no duplicate keys |
+| ``mqme_bench.sha256`` | sha256 of the serialised model with this value empty: detects damage, not edits |
+
+The checksum catches a damaged file (a flipped bit, a truncated copy); it proves nothing about
+who made the file, since anyone who edits an artefact can recompute it. What makes an artefact
+from a stranger safe to run is what ``load_reward`` checks, not the checksum: no external data,
+standard operators only, bounded sizes.
 
 Kinds: ``"distance_to_goal"`` (``-kappa * ||phi(o) - g||``), ``"scalar"`` (a head's output),
 ``"probability"`` (a classifier's sigmoid), ``"reference"`` (a rule with no learning).
@@ -27,14 +32,28 @@ Kinds: ``"distance_to_goal"`` (``-kappa * ||phi(o) - g||``), ``"scalar"`` (a hea
 ``save_reward(module, path, frame_size=..., method=..., kind=...)`` exports a ``torch.nn.Module``
 whose ``forward(frames)`` maps that input to that output; ``load_reward(path)`` gives a
 ``LoadedReward``: a deterministic ``RewardFn`` (``frames -> rewards (N,)`` float64) that knows its
-``frame_size``. ``ArtefactError`` names what is wrong with a file that is not a valid artefact.
+``frame_size``. ``ArtefactError`` names what is wrong with a file that is not a valid artefact,
+and with a run that fails (onnxruntime's error, or an output that is not ``N`` finite floats).
+
+Memory: a reward reads at most ``MAX_BYTES`` of file and frames of at most ``MAX_FRAME_SIZE``
+pixels, ``LoadedReward.batch`` of them per run (at most ``MAX_BATCH_PIXELS`` pixels). While it
+runs, every tensor onnxruntime allocates (intermediates, outputs) comes from one CPU arena per
+process, shared by all loaded rewards and capped at ``MAX_SESSION_BYTES``: a graph that asks for
+more (a ``ConstantOfShape`` of any size) fails with ``ArtefactError`` instead of allocating.
+When it loads, onnxruntime precomputes the graph's constant subexpressions outside that arena;
+``load_reward`` refuses a graph whose constant tensors (those onnxruntime may precompute, sized
+by ONNX shape inference) would exceed ``MAX_CONSTANT_BYTES`` in total or have a size that cannot
+be known before running. Weights themselves are bounded by ``MAX_BYTES``.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
+import math
 import os
+import re
 import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -44,6 +63,7 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
+from mqme_bench.metrics import MAX_BATCH_PIXELS
 from mqme_bench.results import write_atomic
 
 FORMAT: Final = "mqme-reward"
@@ -51,10 +71,23 @@ FORMAT_VERSION: Final = "1"
 KINDS: Final = ("distance_to_goal", "scalar", "probability", "reference")
 MAX_BYTES: Final = 256 * 2**20
 """Largest artefact read (a ResNet18 reward is about 45 MB)."""
+MAX_FRAME_SIZE: Final = 256
+"""Largest frame size in pixels an artefact may read (the paper's is 112)."""
+MAX_RUN_FRAMES: Final = 256
+"""Most frames per onnxruntime run; fewer above 112 pixels, so that a run reads at most ``MAX_BATCH_PIXELS``."""
+MAX_SESSION_BYTES: Final = 4 * 2**30
+"""Cap on the memory onnxruntime allocates for tensors while rewards run (one arena per process)."""
+MAX_CONSTANT_BYTES: Final = 2 * 2**30
+"""Cap on the constant tensors onnxruntime may precompute when it loads an artefact (a nearest-goal
+reward of 300 goals at 256 pixels needs about 0.9 GiB)."""
+MAX_PARAMS_DEPTH: Final = 8
+"""Deepest nesting of lists and objects in an artefact's ``params``."""
 _PREFIX: Final = "mqme_bench."
+_FRAME_SIZE: Final = re.compile(r"[0-9]{1,4}")
+_FLOAT_OUTPUTS: Final = ("tensor(float)", "tensor(double)", "tensor(float16)")
 _KEYS: Final = ("format", "format_version", "frame_size", "method", "kind", "params", "sha256")
 
-__all__ = ["FORMAT", "KINDS", "ArtefactError", "LoadedReward", "load_reward", "save_reward"]
+__all__ = ["FORMAT", "KINDS", "MAX_FRAME_SIZE", "ArtefactError", "LoadedReward", "load_reward", "save_reward"]
 
 
 class ArtefactError(ValueError):
@@ -103,8 +136,8 @@ def save_reward(
 
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
-    if not isinstance(frame_size, int) or frame_size < 8:
-        raise ValueError(f"frame_size must be an int >= 8, got {frame_size!r}")
+    if not isinstance(frame_size, int) or isinstance(frame_size, bool) or not 8 <= frame_size <= MAX_FRAME_SIZE:
+        raise ValueError(f"frame_size must be an int in [8, {MAX_FRAME_SIZE}], got {frame_size!r}")
     module = module.eval()
     example = torch.zeros((2, frame_size, frame_size, 3), dtype=torch.uint8)
     batch = torch.export.Dim("batch", min=1)
@@ -154,7 +187,9 @@ class LoadedReward:
     """A reward artefact ready to run: ``reward(frames)`` with frames uint8 ``(N, S, S, 3)`` -> ``(N,)`` float64.
 
     Frames go through the graph ``batch`` at a time, so memory stays bounded for any ``N``;
-    results are deterministic and independent of ``N`` up to float32 round-off.
+    results are deterministic and independent of ``N`` up to float32 round-off. Each run must
+    give exactly one finite float per frame; anything else, and any onnxruntime error, is an
+    ``ArtefactError`` naming the file.
 
     Attributes:
         path: the file it was read from.
@@ -163,6 +198,8 @@ class LoadedReward:
         method: the method that learned it.
         kind: one of ``KINDS``.
         params: the reward's recorded constants.
+        session: the onnxruntime ``InferenceSession``.
+        batch: frames per run: ``MAX_RUN_FRAMES``, fewer above 112 pixels (``run_frames``).
     """
 
     path: Path
@@ -172,7 +209,7 @@ class LoadedReward:
     kind: str
     params: dict[str, Any]
     session: Any
-    batch: int = 256
+    batch: int
 
     def __call__(self, frames: NDArray[np.uint8]) -> NDArray[np.float64]:
         frames = np.asarray(frames)
@@ -185,19 +222,39 @@ class LoadedReward:
         out = np.empty(len(frames), np.float64)
         for lo in range(0, len(frames), self.batch):
             chunk = np.ascontiguousarray(frames[lo : lo + self.batch])
-            out[lo : lo + len(chunk)] = self.session.run(None, {"frames": chunk})[0].reshape(-1)
+            out[lo : lo + len(chunk)] = self._run(chunk)
         return out
+
+    def _run(self, chunk: NDArray[np.uint8]) -> NDArray[np.floating]:
+        """One onnxruntime run: exactly ``len(chunk)`` finite floats, else ``ArtefactError``."""
+        try:
+            (got,) = self.session.run(None, {"frames": chunk})
+        except Exception as err:  # onnxruntime raises its own exception types (out of arena memory, bad shapes)
+            raise ArtefactError(f"{self.path}: onnxruntime failed running the reward: {err}") from err
+        if not isinstance(got, np.ndarray) or got.dtype.kind != "f" or got.shape != (len(chunk),):
+            what = f"{got.dtype} {got.shape}" if isinstance(got, np.ndarray) else type(got).__name__
+            n = len(chunk)
+            raise ArtefactError(f"{self.path}: the reward gave {what} for {n} frames; want ({n},) floats")
+        if not np.isfinite(got).all():
+            raise ArtefactError(f"{self.path}: the reward gave NaN or inf")
+        return got
+
+
+def run_frames(frame_size: int) -> int:
+    """Frames per onnxruntime run at ``frame_size`` pixels: ``MAX_RUN_FRAMES``, at most ``MAX_BATCH_PIXELS`` pixels."""
+    return max(1, min(MAX_RUN_FRAMES, MAX_BATCH_PIXELS // frame_size**2))
 
 
 def load_reward(path: str | os.PathLike, threads: int = 1) -> LoadedReward:
     """Read, verify and open a reward artefact; ``ArtefactError`` saying what is wrong if it is not valid.
 
     Checks, before anything runs: a regular file under ``MAX_BYTES``, a parseable ONNX model
-    with no external data, the format keys, the checksum, the ONNX checker, and the input and
-    output signature. ``threads`` sets onnxruntime's CPU threads (1 suits one run per core).
+    with no external data anywhere, the format keys (each once), the checksum, the ONNX checker,
+    the metadata (``frame_size`` in [8, ``MAX_FRAME_SIZE``], ``params`` a JSON object), the size of
+    the constants onnxruntime would precompute (``MAX_CONSTANT_BYTES``), and the input and output
+    signature. ``threads`` sets onnxruntime's CPU threads (1 suits one run per core).
     """
     import onnx
-    import onnxruntime as ort
 
     path = Path(path)
     if not path.is_file():
@@ -210,6 +267,10 @@ def load_reward(path: str | os.PathLike, threads: int = 1) -> LoadedReward:
         model = onnx.load_from_string(data)
     except Exception as err:  # protobuf raises DecodeError and others on damaged bytes
         raise ArtefactError(f"{path}: not an ONNX reward artefact (truncated or damaged?): {err}") from err
+    keys = [p.key[len(_PREFIX) :] for p in model.metadata_props if p.key.startswith(_PREFIX)]
+    twice = sorted({k for k in keys if keys.count(k) > 1})
+    if twice:
+        raise ArtefactError(f"{path}: metadata keys {twice} appear more than once")
     meta = {p.key[len(_PREFIX) :]: p.value for p in model.metadata_props if p.key.startswith(_PREFIX)}
     missing = [k for k in _KEYS if k not in meta]
     if missing:
@@ -220,7 +281,9 @@ def load_reward(path: str | os.PathLike, threads: int = 1) -> LoadedReward:
             f"{FORMAT!r} version {FORMAT_VERSION!r}"
         )
     if _checksum(model) != meta["sha256"]:
-        raise ArtefactError(f"{path}: the checksum does not match: the file was modified or damaged after saving")
+        raise ArtefactError(
+            f"{path}: the checksum does not match: the file is damaged (the checksum detects damage, not edits)"
+        )
     external = [t.name or "(unnamed)" for t in _tensors(model) if _is_external(t)]
     if external:
         raise ArtefactError(
@@ -228,27 +291,31 @@ def load_reward(path: str | os.PathLike, threads: int = 1) -> LoadedReward:
         )
     try:
         onnx.checker.check_model(model)
-        frame_size = int(meta["frame_size"])
-        params = json.loads(meta["params"], parse_constant=_reject)
-        if not isinstance(params, dict) or meta["kind"] not in KINDS or frame_size < 8:
-            raise ValueError(f"kind {meta['kind']!r}, frame_size {frame_size}, params {type(params).__name__}")
-    except (ValueError, onnx.checker.ValidationError) as err:
+        frame_size, params = _frame_size(meta["frame_size"]), _params(meta["params"])
+        if meta["kind"] not in KINDS:
+            raise ValueError(f"kind {meta['kind']!r} is not one of {KINDS}")
+        constants = _constant_bytes(model)
+        if constants is None or constants > MAX_CONSTANT_BYTES:
+            size = "an unknown number of" if constants is None else str(constants)
+            raise ValueError(
+                f"its constant tensors (onnxruntime precomputes them on loading) take {size} bytes; "
+                f"at most {MAX_CONSTANT_BYTES} are allowed, of a size known before running"
+            )
+    except (ValueError, onnx.checker.ValidationError, onnx.shape_inference.InferenceError) as err:
         raise ArtefactError(f"{path}: invalid artefact: {err}") from err
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = threads
-    options.inter_op_num_threads = 1
-    options.log_severity_level = 3
-    try:
-        session = ort.InferenceSession(data, options, providers=["CPUExecutionProvider"])
-    except Exception as err:  # onnxruntime raises its own exception types
-        raise ArtefactError(f"{path}: onnxruntime cannot run it: {err}") from err
+    session = _session(path, data, threads)
     inputs, outputs = session.get_inputs(), session.get_outputs()
     want_in = [None, frame_size, frame_size, 3]
     shape_in = [d if isinstance(d, int) else None for d in inputs[0].shape] if len(inputs) == 1 else []
     if len(inputs) != 1 or inputs[0].name != "frames" or inputs[0].type != "tensor(uint8)" or shape_in != want_in:
         raise ArtefactError(f"{path}: the graph must take one uint8 input 'frames' of shape (N, S, S, 3)")
-    if len(outputs) != 1 or outputs[0].name != "rewards" or len(outputs[0].shape) != 1:
-        raise ArtefactError(f"{path}: the graph must give one output 'rewards' of shape (N,)")
+    if (
+        len(outputs) != 1
+        or outputs[0].name != "rewards"
+        or len(outputs[0].shape) != 1
+        or outputs[0].type not in _FLOAT_OUTPUTS
+    ):
+        raise ArtefactError(f"{path}: the graph must give one float output 'rewards' of shape (N,)")
     return LoadedReward(
         path=path,
         sha256=hashlib.sha256(data).hexdigest(),
@@ -257,7 +324,130 @@ def load_reward(path: str | os.PathLike, threads: int = 1) -> LoadedReward:
         kind=meta["kind"],
         params=params,
         session=session,
+        batch=run_frames(frame_size),
     )
+
+
+def _frame_size(text: str) -> int:
+    """The metadata's ``frame_size``: plain decimal digits (no sign, space or ``_``) in [8, ``MAX_FRAME_SIZE``]."""
+    if not _FRAME_SIZE.fullmatch(text) or not 8 <= int(text) <= MAX_FRAME_SIZE:
+        raise ValueError(f"frame_size {text[:20]!r} must be a whole number of pixels in [8, {MAX_FRAME_SIZE}]")
+    return int(text)
+
+
+def _params(text: str) -> dict[str, Any]:
+    """The metadata's ``params``: a JSON object, no duplicate keys, NaN or inf, nested at most ``MAX_PARAMS_DEPTH``."""
+
+    def unique(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        keys = [k for k, _ in pairs]
+        twice = sorted({k for k in keys if keys.count(k) > 1})
+        if twice:
+            raise ValueError(f"params has duplicate keys {twice[:3]}")
+        return dict(pairs)
+
+    try:
+        params = json.loads(text, parse_constant=_reject, object_pairs_hook=unique)
+    except RecursionError:
+        raise ValueError(f"params nests deeper than {MAX_PARAMS_DEPTH} levels") from None
+    stack = [(params, 1)]
+    while stack:
+        value, depth = stack.pop()
+        if depth > MAX_PARAMS_DEPTH:
+            raise ValueError(f"params nests deeper than {MAX_PARAMS_DEPTH} levels")
+        children = value.values() if isinstance(value, dict) else value
+        stack.extend((c, depth + 1) for c in children if isinstance(c, (dict, list)))
+    if not isinstance(params, dict):
+        raise ValueError(f"params must be a JSON object, got {type(params).__name__}")
+    return params
+
+
+@functools.cache
+def _register_arena() -> None:
+    """Register this process's onnxruntime CPU arena, capped at ``MAX_SESSION_BYTES`` (once; every session uses it).
+
+    It grows by exactly what is asked (no doubling), so the cap is what the process may hold.
+    """
+    import onnxruntime as ort
+
+    info = ort.OrtMemoryInfo("Cpu", ort.OrtAllocatorType.ORT_ARENA_ALLOCATOR, 0, ort.OrtMemType.DEFAULT)
+    ort.create_and_register_allocator(info, ort.OrtArenaCfg({"max_mem": MAX_SESSION_BYTES, "arena_extend_strategy": 1}))
+
+
+def _session(path: Path, data: bytes, threads: int) -> Any:
+    """An onnxruntime CPU session of ``data`` that allocates from the capped arena; ``ArtefactError`` if it fails."""
+    import onnxruntime as ort
+
+    _register_arena()
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.inter_op_num_threads = 1
+    options.log_severity_level = 4  # errors reach the caller as ArtefactError, not as log lines
+    options.enable_mem_pattern = False  # no block planned ahead from the first run's shapes
+    options.add_session_config_entry("session.use_env_allocators", "1")
+    try:
+        return ort.InferenceSession(data, options, providers=["CPUExecutionProvider"])
+    except Exception as err:  # onnxruntime raises its own exception types
+        raise ArtefactError(f"{path}: onnxruntime cannot run it: {err}") from err
+
+
+def _constant_bytes(model: Any) -> int | None:
+    """Bytes of the tensors onnxruntime may precompute when it loads ``model``, or ``None`` if one's size is unknown.
+
+    A node's output is such a constant when every input is (initializers, and ``Shape``/``Size``
+    of a tensor whose shape is fully known), in the graph and in every subgraph, with the model's
+    local functions inlined (as onnxruntime does). Sizes come from ONNX shape inference with data
+    propagation, so a ``ConstantOfShape`` of a constant shape is sized before anything runs.
+    """
+    import onnx
+    import onnx.inliner
+
+    inferred = onnx.shape_inference.infer_shapes(
+        onnx.inliner.inline_local_functions(model), check_type=True, data_prop=True
+    )
+    kinds = onnx.AttributeProto
+
+    def graph(g: Any, outer: set[str], known: dict[str, Any]) -> int | None:
+        known = {**known, **{v.name: v.type for v in (*g.input, *g.value_info, *g.output)}}
+        constant = outer | {t.name for t in g.initializer} | {s.values.name for s in g.sparse_initializer}
+        total = 0
+        for node in g.node:
+            for a in node.attribute:
+                for sub in [a.g] if a.type == kinds.GRAPH else list(a.graphs) if a.type == kinds.GRAPHS else []:
+                    inner = graph(sub, constant, known)
+                    if inner is None:
+                        return None
+                    total += inner
+            inputs = [i for i in node.input if i]
+            if node.op_type in ("Shape", "Size"):
+                folds = _static_bytes(known.get(inputs[0])) is not None
+            else:
+                folds = all(i in constant for i in inputs)
+            if not folds:
+                continue
+            for name in node.output:
+                size = _static_bytes(known.get(name))
+                if size is None:
+                    return None
+                total += size
+                constant.add(name)
+        return total
+
+    return graph(inferred.graph, set(), {})
+
+
+def _static_bytes(value_type: Any) -> int | None:
+    """Bytes of a tensor of ``value_type`` (an ONNX ``TypeProto``) if its shape is fully known, else ``None``."""
+    import onnx
+
+    if value_type is None or not value_type.HasField("tensor_type"):
+        return None
+    tensor = value_type.tensor_type
+    if not tensor.HasField("shape") or any(not d.HasField("dim_value") for d in tensor.shape.dim):
+        return None
+    if tensor.elem_type == onnx.TensorProto.STRING:
+        return None
+    itemsize = np.dtype(onnx.helper.tensor_dtype_to_np_dtype(tensor.elem_type)).itemsize
+    return itemsize * math.prod(d.dim_value for d in tensor.shape.dim)
 
 
 def _is_external(tensor: Any) -> bool:

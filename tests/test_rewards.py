@@ -10,8 +10,8 @@ import pytest
 import torch
 from torch import nn
 
-from mqme_bench.metrics import reward_metrics
-from mqme_bench.rewards import ArtefactError, load_reward, save_reward
+from mqme_bench.metrics import MAX_BATCH_PIXELS, predict_rewards, reward_metrics
+from mqme_bench.rewards import MAX_FRAME_SIZE, ArtefactError, load_reward, save_reward
 
 SIZE = 16
 
@@ -152,8 +152,6 @@ def crafted_artefact(path, payload: str) -> None:
     import onnx
     from onnx import TensorProto, helper
 
-    from mqme_bench import rewards
-
     def external(name: str) -> TensorProto:
         t = helper.make_tensor(name, TensorProto.FLOAT, [1], [0.0])
         t.ClearField("float_data")
@@ -188,14 +186,21 @@ def crafted_artefact(path, payload: str) -> None:
         opsets.append(helper.make_opsetid("local", 1))
         nodes.insert(0, helper.make_node("Leak", [], ["leak"], domain="local"))
     graph = helper.make_graph(nodes, "crafted", [frames], [out], initializer=initializers, sparse_initializer=sparse)
-    model = helper.make_model(graph, opset_imports=opsets, functions=functions)
-    meta = {"format": rewards.FORMAT, "format_version": rewards.FORMAT_VERSION, "frame_size": str(SIZE),
-            "method": "crafted", "kind": "scalar", "params": "{}", "sha256": ""}  # fmt: skip
-    for key, value in meta.items():
+    seal(helper.make_model(graph, opset_imports=opsets, functions=functions), path)
+    assert isinstance(onnx.load_from_string(path.read_bytes()), onnx.ModelProto)
+
+
+def seal(model, path, **meta: str):
+    """Give ``model`` an artefact's metadata (``meta`` overrides any value) and a recomputed checksum; write it."""
+    from mqme_bench import rewards
+
+    values = {"format": rewards.FORMAT, "format_version": rewards.FORMAT_VERSION, "frame_size": str(SIZE),
+              "method": "crafted", "kind": "scalar", "params": "{}", **meta, "sha256": ""}  # fmt: skip
+    for key, value in values.items():
         model.metadata_props.add(key="mqme_bench." + key, value=value)
     next(p for p in model.metadata_props if p.key == "mqme_bench.sha256").value = rewards._checksum(model)
     path.write_bytes(model.SerializeToString())
-    assert isinstance(onnx.load_from_string(path.read_bytes()), onnx.ModelProto)
+    return path
 
 
 @pytest.mark.parametrize("payload", ["if_branch", "sparse_initializer", "function"])
@@ -205,3 +210,170 @@ def test_an_artefact_with_external_data_anywhere_is_refused_before_anything_read
     crafted_artefact(tmp_path / "reward.onnx", payload)
     with pytest.raises(ArtefactError, match="external data file"):
         load_reward(tmp_path / "reward.onnx")
+
+
+def graph_artefact(path, nodes, *, size=SIZE, out_type=None, initializers=(), **meta: str):
+    """A sealed artefact whose graph ``nodes`` map ``frames`` (uint8 ``(N, size, size, 3)``) to ``rewards``."""
+    from onnx import TensorProto, helper
+
+    frames = helper.make_tensor_value_info("frames", TensorProto.UINT8, ["N", size, size, 3])
+    out = helper.make_tensor_value_info("rewards", out_type or TensorProto.FLOAT, ["N"])
+    graph = helper.make_graph(nodes, "crafted", [frames], [out], initializer=list(initializers))
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    return seal(model, path, **{"frame_size": str(size), **meta})
+
+
+def pixel_sum(out: str = "rewards") -> list:
+    """Nodes giving ``out``: each frame's sum of pixel values, float ``(N,)``."""
+    from onnx import TensorProto, helper
+
+    return [
+        helper.make_node("Cast", ["frames"], ["x"], to=TensorProto.FLOAT),
+        helper.make_node("Constant", [], ["axes"], value=helper.make_tensor("a", TensorProto.INT64, [3], [1, 2, 3])),
+        helper.make_node("ReduceSum", ["x", "axes"], [out], keepdims=0),
+    ]
+
+
+def test_frame_size_above_the_cap_is_refused_on_save_and_on_load(tmp_path):
+    with pytest.raises(ValueError, match=rf"frame_size must be an int in \[8, {MAX_FRAME_SIZE}\], got 512"):
+        save_reward(Toy(), tmp_path / "big.onnx", frame_size=512, method="toy", kind="scalar")
+    path = graph_artefact(tmp_path / "big.onnx", pixel_sum(), size=2048)
+    with pytest.raises(ArtefactError, match=r"frame_size '2048' must be a whole number of pixels in \[8, 256\]"):
+        load_reward(path)
+
+
+@pytest.mark.parametrize("text", ["3_2", " 32", "32 ", "+32", "032.0", "0x20", "\u0663\u0662", "", "32" * 1000])
+def test_frame_size_metadata_is_plain_decimal_digits_only(tmp_path, text):
+    path = graph_artefact(tmp_path / "r.onnx", pixel_sum(), size=32, frame_size=text)
+    with pytest.raises(ArtefactError, match=r"frame_size .* must be a whole number of pixels"):
+        load_reward(path)
+
+
+def test_the_largest_frames_go_through_the_graph_and_the_metrics_in_bounded_batches(tmp_path, tiny_episodes):
+    reward = load_reward(graph_artefact(tmp_path / "r.onnx", pixel_sum(), size=MAX_FRAME_SIZE))
+    assert reward.batch == MAX_BATCH_PIXELS // MAX_FRAME_SIZE**2 == 49
+    x = np.random.default_rng(0).integers(0, 256, (100, MAX_FRAME_SIZE, MAX_FRAME_SIZE, 3), dtype=np.uint8)
+    np.testing.assert_allclose(reward(x), x.reshape(100, -1).sum(axis=1), rtol=1e-6)
+    calls = []
+
+    def recorded(frames):
+        calls.append(len(frames))
+        return np.zeros(len(frames))
+
+    predict_rewards(recorded, tiny_episodes, size=MAX_FRAME_SIZE, batch=256)
+    assert max(calls) == 49 and sum(calls) == sum(e.length for e in tiny_episodes)
+    assert load_reward(saved_toy(tmp_path)).batch == 256  # 112 pixels and fewer: 256 frames a run, as always
+
+
+def saved_toy(tmp_path):
+    torch.manual_seed(0)
+    path = tmp_path / "toy.onnx"
+    save_reward(Toy().eval(), path, frame_size=SIZE, method="toy", kind="distance_to_goal")
+    return path
+
+
+def test_a_graph_asking_for_unbounded_memory_is_refused_or_fails_as_an_artefact_error(tmp_path):
+    from onnx import TensorProto, helper
+
+    def ones(shape_input: str) -> list:  # rewards = pixel sum + sum(ConstantOfShape(shape)) * 0
+        return [
+            helper.make_node("ConstantOfShape", [shape_input], ["big"], value=helper.make_tensor("v", 1, [1], [1.0])),
+            helper.make_node("ReduceSum", ["big"], ["b"], keepdims=0),
+            helper.make_node("Mul", ["b", "zero"], ["b0"]),
+            *pixel_sum("s"),
+            helper.make_node("Add", ["s", "b0"], ["rewards"]),
+        ]
+
+    zero = helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0])
+    fixed = helper.make_tensor("shape", TensorProto.INT64, [1], [2**31])  # 8 GiB of float32, known at load
+    path = graph_artefact(tmp_path / "fixed.onnx", ones("shape"), initializers=[zero, fixed])
+    with pytest.raises(ArtefactError, match=r"constant tensors .* take 85899346\d\d bytes"):
+        load_reward(path)
+    per_frame = [  # 2**31 floats per frame: known only when it runs, so the capped arena refuses it
+        helper.make_node("Shape", ["frames"], ["n"], start=0, end=1),
+        helper.make_node("Mul", ["n", "huge"], ["shape"]),
+        *ones("shape"),
+    ]
+    huge = helper.make_tensor("huge", TensorProto.INT64, [1], [2**31])
+    reward = load_reward(graph_artefact(tmp_path / "runtime.onnx", per_frame, initializers=[zero, huge]))
+    with pytest.raises(ArtefactError, match=r"runtime\.onnx: onnxruntime failed running the reward"):
+        reward(frames(2))
+
+
+@pytest.mark.parametrize("case", ["one value for all", "two per frame", "nan"])
+def test_each_run_gives_exactly_one_finite_float_per_frame(tmp_path, case):
+    from onnx import TensorProto, helper
+
+    if case == "one value for all":  # a (1,) output would broadcast to every frame
+        nodes = [*pixel_sum("s"), helper.make_node("ReduceSum", ["s", "axis"], ["rewards"], keepdims=1)]
+        extra, want = [helper.make_tensor("axis", TensorProto.INT64, [1], [0])], r"gave float32 \(1,\) for 3 frames"
+    elif case == "two per frame":
+        nodes = [*pixel_sum("s"), helper.make_node("Concat", ["s", "s"], ["rewards"], axis=0)]
+        extra, want = [], r"gave float32 \(6,\) for 3 frames; want \(3,\) floats"
+    else:
+        nodes = [*pixel_sum("s"), helper.make_node("Mul", ["s", "nan"], ["rewards"])]
+        extra, want = [helper.make_tensor("nan", TensorProto.FLOAT, [], [np.nan])], "NaN or inf"
+    reward = load_reward(graph_artefact(tmp_path / "r.onnx", nodes, initializers=extra))
+    with pytest.raises(ArtefactError, match=want):
+        reward(frames(3))
+
+
+@pytest.mark.parametrize("out_type", ["INT64", "BOOL", "STRING"])
+def test_an_output_that_is_not_float_is_refused_on_load(tmp_path, out_type):
+    from onnx import TensorProto, helper
+
+    kind = getattr(TensorProto, out_type)
+    nodes = [*pixel_sum("s"), helper.make_node("Cast", ["s"], ["rewards"], to=kind)]
+    with pytest.raises(ArtefactError, match="one float output 'rewards'"):
+        load_reward(graph_artefact(tmp_path / "r.onnx", nodes, out_type=kind))
+
+
+@pytest.mark.parametrize(
+    ("params", "want"),
+    [
+        ('{"a": ' + "[" * 100_000 + "]" * 100_000 + "}", "nests deeper than 8 levels"),
+        ('{"a": ' + "[" * 8 + "]" * 8 + "}", "nests deeper than 8 levels"),
+        ('{"kappa": 1.0, "kappa": 2.0}', r"duplicate keys \['kappa'\]"),
+        ("[1.0]", "params must be a JSON object"),
+        ('{"kappa": NaN}', "NaN is not valid JSON"),
+    ],
+)
+def test_params_metadata_is_a_shallow_json_object_without_duplicate_keys(tmp_path, params, want):
+    path = graph_artefact(tmp_path / "r.onnx", pixel_sum(), params=params)
+    with pytest.raises(ArtefactError, match=want):
+        load_reward(path)
+    ok = graph_artefact(tmp_path / "ok.onnx", pixel_sum(), params='{"a": ' + "[" * 7 + "]" * 7 + "}")
+    assert load_reward(ok).params == {"a": [[[[[[[]]]]]]]}
+
+
+def test_a_metadata_key_given_twice_is_refused(tmp_path):
+    path = graph_artefact(tmp_path / "r.onnx", pixel_sum())
+    import onnx
+
+    model = onnx.load_from_string(path.read_bytes())
+    model.metadata_props.add(key="mqme_bench.kind", value="probability")
+    path.write_bytes(model.SerializeToString())
+    with pytest.raises(ArtefactError, match=r"metadata keys \['kind'\] appear more than once"):
+        load_reward(path)
+
+
+def test_the_checksum_detects_damage_not_edits(saved, tmp_path):
+    """Anyone can recompute the checksum: an edited artefact that does so loads (what load_reward checks is what
+    makes an artefact from a stranger safe to run, not the checksum)."""
+    import onnx
+
+    from mqme_bench import rewards
+
+    _, path, _ = saved
+    model = onnx.load_from_string(path.read_bytes())
+    goal = next(t for t in model.graph.initializer if t.raw_data and len(t.raw_data) == 4 * 4 * (SIZE // 2) ** 2)
+    goal.raw_data = np.zeros(4 * (SIZE // 2) ** 2, np.float32).tobytes()
+    next(p for p in model.metadata_props if p.key == "mqme_bench.sha256").value = rewards._checksum(model)
+    edited = tmp_path / "edited.onnx"
+    edited.write_bytes(model.SerializeToString())
+    assert not np.allclose(load_reward(edited)(frames(4)), load_reward(path)(frames(4)))
+    damaged = bytearray(edited.read_bytes())
+    damaged[len(damaged) // 2] ^= 0x01
+    edited.write_bytes(bytes(damaged))
+    with pytest.raises(ArtefactError, match=r"checksum does not match: the file is damaged|truncated or damaged"):
+        load_reward(edited)
