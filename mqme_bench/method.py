@@ -18,7 +18,11 @@ Everything else comes from here::
 ``parse_args`` reads ``--config`` and ``--embodiment`` first, then lets tyro parse everything
 with that preset as the defaults (``--help`` shows them): ``--config paper`` selects the
 protocol config of the same name and the method's ``paper`` overrides. A protocol config that
-differs from its preset in any field is recorded as ``<name>-custom``.
+differs from its preset in any field is recorded as ``<name>-custom``. A bad value of a shared
+flag (``--seed 5000``, ``--exp-name ""``) gets tyro's error and exit status 2, as any bad flag.
+Progress bars are drawn only when stderr is a terminal, unless asked (``--progress``, or the
+environment variable ``MQME_PROGRESS=1``): ``parse_args`` settles ``run.progress`` before the
+method file reads it.
 
 Stages share one reward per seed, in one run folder (``runs/<method>__<embodiment>__<config>__seed<k>``
 by default):
@@ -80,7 +84,7 @@ class RunArgs:
     """The arguments every method shares (their flags have no prefix: ``--seed``, ``--embodiment``)."""
 
     exp_name: str | None = None
-    """the method's name in results and run folders (default: the method file's name)"""
+    """the method's name in results and run folders: letters, digits and _ . + - (default: the method file's name)"""
     seed: int = 0
     """run seed in [0, 1000): reward learning, network init, exploration, replay sampling, training layouts"""
     config: Literal["quick", "paper"] = "quick"
@@ -96,7 +100,7 @@ class RunArgs:
     overwrite: bool = False
     """relearn the reward and replace finished results in `out_dir` (and discard its checkpoints)"""
     progress: bool = True
-    """show progress bars"""
+    """show progress bars (without --progress: only when stderr is a terminal or MQME_PROGRESS=1)"""
     capture_video: bool = False
     """write the first evaluation episode of every evaluation to `<out_dir>/videos/*.mp4`"""
     track: bool = False
@@ -105,6 +109,18 @@ class RunArgs:
     """the Weights & Biases project"""
     wandb_entity: str | None = None
     """the Weights & Biases entity (team); default your own"""
+
+    def __post_init__(self) -> None:
+        # Raised while tyro builds the arguments: reported like any bad flag (its box, exit status 2).
+        if self.exp_name is not None and not results.NAME_PATTERN.match(self.exp_name):
+            raise ValueError(
+                f"--exp-name {self.exp_name!r} must be letters, digits and _ . + -, starting with a letter or digit "
+                f"(it names files); leave it out for the method file's name"
+            )
+        if not isinstance(self.seed, int) or not 0 <= self.seed < protocol.MAX_SEED:
+            raise ValueError(f"--seed must lie in [0, {protocol.MAX_SEED}), got {self.seed!r}")
+        if self.torch_threads < 1:
+            raise ValueError(f"--torch-threads must be >= 1, got {self.torch_threads}")
 
 
 Run = Annotated[RunArgs, tyro.conf.OmitArgPrefixes]
@@ -154,7 +170,9 @@ def parse_args(args_type: type[A], *, paper: Mapping[str, Any] | None = None, ar
     ``args_type`` has fields ``run: Run`` and ``protocol: ProtocolConfig`` plus the method's own;
     ``paper`` overrides the method's own defaults under ``--config paper``. The protocol config
     comes out named as ``protocol.named_config`` says. A value the config refuses
-    (``--protocol.eval-every 300``) exits with tyro's "Error parsing protocol: <reason>", not a traceback.
+    (``--protocol.eval-every 300``) exits with tyro's "Error parsing protocol: <reason>", not a traceback,
+    as one ``RunArgs`` refuses does ("Error parsing run: --seed must lie in [0, 1000)"). ``run.progress``
+    comes out settled: ``--progress`` and ``--no-progress`` as given, else ``protocol.show_progress``.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     config, embodiment = _preset_flags(argv)
@@ -171,6 +189,8 @@ def parse_args(args_type: type[A], *, paper: Mapping[str, Any] | None = None, ar
     )
     args = tyro.cli(args_type, default=default, args=argv)  # tyro reports a config's ValueError itself
     args.protocol = protocol.named_config(args.protocol, args.run.config, args.run.embodiment)  # type: ignore[attr-defined]
+    asked = "--progress" in argv or not args.run.progress  # type: ignore[attr-defined]
+    args.run.progress = protocol.show_progress(args.run.progress if asked else None)  # type: ignore[attr-defined]
     return args
 
 
@@ -187,9 +207,11 @@ def run_dir(run: RunArgs, method: str, config: protocol.ProtocolConfig) -> Path:
 
 
 def _seed_everything(run: RunArgs) -> str:
-    """Seed the generators SB3 and torch module init draw from; set thread counts; return the device."""
-    if run.torch_threads < 1:
-        raise ValueError(f"torch_threads must be >= 1, got {run.torch_threads} (--torch-threads)")
+    """Seed the generators SB3 and torch module init draw from; set thread counts; return the device.
+
+    ``ValueError`` before anything is seeded if this machine lacks ``run.device`` (``protocol.resolve_device``).
+    """
+    device = protocol.resolve_device(run.device)
     random.seed(run.seed)
     np.random.seed(run.seed)  # noqa: NPY002 - SB3 samples replay minibatches from NumPy's global generator
     torch.manual_seed(run.seed)
@@ -200,16 +222,7 @@ def _seed_everything(run: RunArgs) -> str:
         numba.set_num_threads(min(run.torch_threads, numba.config.NUMBA_NUM_THREADS))
     except (ImportError, ValueError):
         pass
-    if run.device == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    return run.device
-
-
-def _check_run_args(run: RunArgs, method: str) -> None:
-    if not results.NAME_PATTERN.match(method):
-        raise ValueError(f"--exp-name {method!r} must be letters, digits and _ . + - (it names files)")
-    if not 0 <= run.seed < protocol.MAX_SEED:
-        raise ValueError(f"--seed must lie in [0, {protocol.MAX_SEED}), got {run.seed}")
+    return device
 
 
 def run_method(
@@ -223,12 +236,14 @@ def run_method(
 
     ``learn_reward(args, device)`` learns the reward; ``None`` is the ground truth (``gt_sac``).
     ``file`` is the method file, hashed into every result; the method's name is
-    ``args.run.exp_name``, else ``name``, else the file's name.
+    ``args.run.exp_name``, else ``name``, else the file's name (``ValueError`` unless it is a
+    name like ``results.NAME_PATTERN``'s).
     """
     run: RunArgs = args.run
     config: protocol.ProtocolConfig = args.protocol
-    name = run.exp_name or name or Path(file).stem
-    _check_run_args(run, name)
+    name = run.exp_name if run.exp_name is not None else (name or Path(file).stem)
+    if not results.NAME_PATTERN.match(name):
+        raise ValueError(f"--exp-name {name!r} must be letters, digits and _ . + - (it names files)")
     stage = getattr(args, "stage", "rl")
     out = run_dir(run, name, config)
     device = _seed_everything(run)
@@ -293,7 +308,7 @@ def _learn_score_save(
     run: RunArgs = args.run
     record_path = out / REWARD_RESULT_FILE
     if not run.overwrite:
-        results.check_writable(record_path)
+        protocol.check_writable(record_path)
     held_out = get_embodiment(run.embodiment).name
     demos = test_demos(held_out, progress=run.progress)  # built (and checked) before any learning
     started = time.perf_counter()
@@ -360,13 +375,14 @@ def main(
 
     ``name(args)`` names the method when one file runs several (``xirl`` / ``xirl_mixed``).
     Bad input (arguments, datasets, artefacts, labels that would leak the held-out embodiment,
-    a folder holding another run) exits with a one-line error instead of a traceback.
+    a folder holding another run, a device this machine lacks) and disk errors naming their file
+    exit with a one-line error and status 1 instead of a traceback.
     """
     args = parse_args(args_type, paper=paper, argv=argv)
     default_name = name(args) if name is not None else None
     try:
         result = run_method(args, learn_reward, file=file, name=default_name)  # type: ignore[arg-type]
-    except (ValueError, FileExistsError, DatasetError, LeakageError, RuntimeError) as err:
+    except (ValueError, OSError, DatasetError, LeakageError, RuntimeError) as err:
         sys.exit(f"error: {err}")
     print(_summary(result))
     if result.reward_metrics is not None:

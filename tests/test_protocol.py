@@ -179,7 +179,7 @@ def test_a_tiny_ground_truth_run_writes_a_valid_result_and_tensorboard_logs(tmp_
     events.Reload()
     tags = set(events.Tags()["scalars"])
     assert {"charts/eval_score", "charts/eval_return", "charts/episodic_return", "charts/SPS"} <= tags
-    assert {"losses/actor_loss", "losses/critic_loss", "losses/alpha", "losses/alpha_loss"} <= tags
+    assert {"losses/actor_loss", "losses/qf_loss", "losses/alpha", "losses/alpha_loss"} <= tags
 
 
 def test_a_finished_result_is_not_overwritten_by_a_second_run(tmp_path):
@@ -209,7 +209,7 @@ def test_a_run_removes_the_temporary_files_interrupted_writes_left(tmp_path, cap
     _run(tmp_path, config=replace(TINY, total_steps=100))
     assert not any(p.exists() for p in stale) and not (tmp_path / "checkpoints").exists()
     assert "removed 4 temporary file(s)" in capsys.readouterr().err
-    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == [".lock"]
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []  # the lock is gone too
 
 
 def test_a_killed_run_resumes_from_its_checkpoint_and_matches_an_uninterrupted_run(tmp_path):
@@ -365,19 +365,37 @@ def test_tensorboard_holds_cleanrls_scalars_and_the_hyperparameters(tmp_path):
     events = accumulator.EventAccumulator(str(tmp_path / "tb"))
     events.Reload()
     tags = set(events.Tags()["scalars"])
-    assert {"charts/episodic_length", "losses/qf1_values", "losses/qf2_values", "losses/qf_loss"} <= tags
+    assert {"charts/episodic_length", "losses/qf1_values", "losses/qf2_values"} <= tags
+    assert {"losses/qf1_loss", "losses/qf2_loss", "losses/qf_loss"} <= tags and "losses/critic_loss" not in tags
     assert [e.value for e in events.Scalars("charts/episodic_length")] == [50.0] * 4  # LongStick episodes
     assert "hyperparameters/text_summary" in events.Tags()["tensors"]
+    qf1, qf2, qf = ([e.value for e in events.Scalars(f"losses/{k}")] for k in ("qf1_loss", "qf2_loss", "qf_loss"))
+    np.testing.assert_allclose(qf, 0.5 * (np.array(qf1) + qf2), rtol=1e-5)  # SB3's critic loss, their mean
+    assert qf1 != qf2
 
 
-def test_tracking_mirrors_the_run_to_weights_and_biases_offline(tmp_path, monkeypatch):
+def test_tracking_mirrors_the_run_to_weights_and_biases_offline_with_its_code_and_videos(tmp_path, monkeypatch):
     pytest.importorskip("wandb")
     monkeypatch.setenv("WANDB_MODE", "offline")
     monkeypatch.setenv("WANDB_SILENT", "true")
-    result = _run(tmp_path, config=replace(TINY, total_steps=100), tracking=protocol.Tracking(project="test"))
+    tracking = protocol.Tracking(project="test")
+    result = _run(tmp_path, config=replace(TINY, total_steps=100), tracking=tracking, capture_video=True)
     runs = list((tmp_path / "wandb").glob("offline-run-*"))
     assert len(runs) == 1 and list(runs[0].glob("*.wandb"))
     assert result.status == "finished"
+    assert len(list(runs[0].glob("files/media/videos/videos/eval_*.mp4"))) == 2  # the evaluations at 0 and 100
+    assert [p for p in runs[0].glob("files/code/**/*") if p.is_file()]  # the running script (save_code)
+
+
+def test_a_run_draws_no_progress_bar_into_a_log_unless_asked(tmp_path, capsys, monkeypatch):
+    def run(out: Path) -> str:
+        protocol.run("test", None, config=replace(TINY, total_steps=100), out_dir=out, embodiment="longstick",
+                     device="cpu")  # fmt: skip
+        return capsys.readouterr().err
+
+    assert "test longstick seed 0" not in run(tmp_path / "log")  # stderr is not a terminal here
+    monkeypatch.setenv("MQME_PROGRESS", "1")
+    assert "test longstick seed 0" in run(tmp_path / "asked")
 
 
 def test_a_second_run_in_the_same_folder_fails_at_once_naming_the_first(tmp_path):

@@ -20,20 +20,25 @@ Output, in ``out_dir``: ``result.json`` (``mqme_bench.results``; a running versi
 each checkpoint), ``model.zip`` (the final policy), ``tb/`` (TensorBoard: ``charts/eval_score``,
 ``charts/eval_return``, ``charts/episodic_return`` (the reward being optimised),
 ``charts/episodic_length``, ``charts/episodic_final_blocks``, ``charts/SPS``,
-``losses/actor_loss``, ``losses/critic_loss`` (also as CleanRL's ``losses/qf_loss``),
-``losses/qf1_values``, ``losses/qf2_values``, ``losses/alpha``, ``losses/alpha_loss``, and the
-run's hyperparameters as text; mirrored to Weights & Biases with ``tracking``) and, while
-running, ``checkpoints/``. Checkpoints are taken after an evaluation at episode boundaries and
-hold no pickles: ``state.json`` (run state, SB3 counters, generator states), ``tensors.pt``
-(state dicts, read with ``weights_only=True``) and ``replay.npz`` (read with
-``allow_pickle=False``); the identity in ``state.json`` is checked before any tensor is read, so
-a run folder from elsewhere never executes code. Run the same call again after a crash and it
-resumes from the newest checkpoint, reproducing the uninterrupted run exactly on the same CPU
-machine (CUDA kernels need not repeat bit for bit). A checkpoint that cannot be parsed is set
-aside as ``*.unreadable`` (never deleted) and the one before it is used, else the run restarts;
-a disk or permission error stops the run with ``CheckpointError`` and changes nothing. A
-finished result is never overwritten unless ``overwrite=True``. The reward callable must be
-deterministic and stateless across calls.
+``losses/actor_loss``, ``losses/qf1_loss``, ``losses/qf2_loss``, ``losses/qf_loss`` (SB3's
+critic loss, their mean: CleanRL's is their sum), ``losses/qf1_values``, ``losses/qf2_values``,
+``losses/alpha``, ``losses/alpha_loss``, and the run's hyperparameters as text; mirrored to
+Weights & Biases with ``tracking``, which also saves the script's code and uploads the
+evaluation videos of ``capture_video``) and, while running, ``checkpoints/``. A run never writes
+through a link: a symbolic link at ``.lock``, ``checkpoints/``, ``tb/``, ``videos/`` or
+``wandb/`` is refused with ``ValueError`` naming it, and ``.lock`` is removed when the run ends.
+Checkpoints are taken after an evaluation at episode boundaries and hold no pickles:
+``state.json`` (run state, SB3 counters, generator states), ``tensors.pt`` (state dicts, read
+with ``weights_only=True``) and ``replay.npz`` (read with ``allow_pickle=False``); the identity
+in ``state.json`` is checked before any tensor is read, so a run folder from elsewhere never
+executes code. Run the same call again after a crash and it resumes from the newest checkpoint,
+reproducing the uninterrupted run exactly on the same CPU machine (CUDA kernels need not repeat
+bit for bit). A checkpoint that cannot be parsed is set aside as ``*.unreadable`` (never
+deleted) and the one before it is used, else the run restarts; a disk or permission error stops
+the run with ``CheckpointError`` and changes nothing, as one reading ``result.json`` does with
+``OSError`` naming the file. A finished result is never overwritten unless ``overwrite=True``.
+Progress bars are drawn only on a terminal unless asked (``progress=True`` or
+``MQME_PROGRESS=1``). The reward callable must be deterministic and stateless across calls.
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ except ImportError as err:  # pragma: no cover - depends on the install
 from mqme_bench.protocol.checkpoints import CHECKPOINT_FORMAT as CHECKPOINT_FORMAT
 from mqme_bench.protocol.checkpoints import CHECKPOINTS as CHECKPOINTS
 from mqme_bench.protocol.checkpoints import CheckpointError
+from mqme_bench.protocol.checkpoints import check_writable as check_writable
 from mqme_bench.protocol.checkpoints import run_lock as run_lock
 from mqme_bench.protocol.config import (
     CONFIGS,
@@ -67,9 +73,12 @@ from mqme_bench.protocol.envs import make_env, make_training_env, training_seed
 from mqme_bench.protocol.evaluation import random_policy_reference
 from mqme_bench.protocol.runs import RESULT_FILE as RESULT_FILE
 from mqme_bench.protocol.runs import run, run_random_policy
+from mqme_bench.protocol.sac import resolve_device as resolve_device
 from mqme_bench.protocol.tracking import Tracking
+from mqme_bench.protocol.tracking import show_progress as show_progress
 
-# ``X as X``: also reachable as ``protocol.X``, as they were, but not in ``__all__`` (method.py locks run folders).
+# ``X as X``: also reachable as ``protocol.X``, but not in ``__all__`` (method.py locks and checks run folders
+# and resolves the device and progress bars as ``run`` does).
 __all__ = [
     "CONFIGS",
     "EVAL_SEED_BASE",

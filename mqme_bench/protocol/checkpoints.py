@@ -3,8 +3,9 @@
 A checkpoint, ``checkpoints/step-<steps>/``, holds no pickles: ``state.json`` (run state, SB3
 counters, generator states), ``tensors.pt`` (read with ``weights_only=True``) and ``replay.npz``
 (read with ``allow_pickle=False``). One that cannot be parsed is set aside as ``*.unreadable``;
-a disk or permission error raises ``CheckpointError``. ``run_lock`` holds a folder for one run
-and removes what interrupted writes left behind.
+a disk or permission error raises ``CheckpointError``. ``run_lock`` holds a folder for one run,
+refuses links where the run writes, and removes what interrupted writes left behind;
+``check_writable`` and ``write_result`` guard ``result.json``, reporting a disk error as one.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import json
 import os
 import random
 import shutil
+import stat
 import sys
 import warnings
 from collections import deque
@@ -203,37 +205,121 @@ def _load_checkpoint(
     return None
 
 
+OUTPUT_FOLDERS: Final = (CHECKPOINTS, "tb", "videos", "wandb")
+"""The folders a run writes in: never symbolic links (writes would land, and prunes delete, elsewhere)."""
+LOCK_FILE: Final = ".lock"
+
+
 @contextlib.contextmanager
 def run_lock(folder: Path):
     """Hold an exclusive lock on a run folder (``<folder>/.lock``) or fail at once naming the holder.
 
     Two runs in one folder would overwrite each other's checkpoints and logs; the lock is released
-    when the run ends, also when it is killed (the operating system drops it with the process).
+    when the run ends, also when it is killed (the operating system drops it with the process),
+    and its file is removed on release (a killed run leaves it, empty of meaning, for the next).
     Holding it, no other writer is alive, so temporary files of interrupted writes are removed.
+
+    Links never redirect the run's writes: ``ValueError`` naming the path if ``.lock`` is not a
+    plain file of its own (a symbolic or hard link, a FIFO) or if one of ``OUTPUT_FOLDERS`` is a
+    symbolic link.
     """
     import fcntl
 
     folder.mkdir(parents=True, exist_ok=True)
-    path = folder / ".lock"
-    with open(path, "a+") as f:
+    path = folder / LOCK_FILE
+    while True:
+        fd = _open_lock(path)
         try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            f.seek(0)
-            holder = f.read().strip() or "another process"
+            holder = os.read(fd, 200).decode(errors="replace").strip() or "another process"
+            os.close(fd)
             raise RuntimeError(f"{folder} is in use by {holder}; wait for it or use another out_dir") from None
-        f.seek(0)
-        f.truncate()
-        f.write(f"process {os.getpid()}")
-        f.flush()
+        if _same_file(fd, path):
+            break
+        os.close(fd)  # the holder removed the file between our open and our lock: lock the new one
+    try:
+        _refuse_linked_outputs(folder)
+        os.ftruncate(fd, 0)
+        os.write(fd, f"process {os.getpid()}".encode())
         stale = _remove_stale_temps(folder)
         if stale:
             print(f"{folder}: removed {stale} temporary file(s) an interrupted write left behind", file=sys.stderr)
-        try:
-            yield
-        finally:
-            f.seek(0)
-            f.truncate()
+        yield
+    finally:
+        if _same_file(fd, path):
+            path.unlink()  # while still holding it: an opener that got the old file sees it gone and retries
+        os.close(fd)
+
+
+def _open_lock(path: Path) -> int:
+    """``path`` opened for the lock, never through a link: ``ValueError`` unless it is a plain file of its own."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, 0o666)
+    except OSError as err:
+        if err.errno != errno.ELOOP:
+            raise
+        raise ValueError(f"{path} is a symbolic link: a run's lock is never written through one; remove it") from None
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode) or info.st_nlink > 1:  # 0: its holder just removed it (run_lock retries)
+        os.close(fd)
+        what = "a hard link" if stat.S_ISREG(info.st_mode) else "not a regular file"
+        raise ValueError(f"{path} is {what}: a run's lock is a plain file of its own; remove it")
+    return fd
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        now = path.lstat()
+    except FileNotFoundError:
+        return False
+    mine = os.fstat(fd)
+    return (mine.st_dev, mine.st_ino) == (now.st_dev, now.st_ino)
+
+
+def _refuse_linked_outputs(folder: Path) -> None:
+    for name in OUTPUT_FOLDERS:
+        if (folder / name).is_symlink():
+            raise ValueError(
+                f"{folder / name} is a symbolic link: a run writes (and prunes) its {name}/ folder itself, never "
+                f"through a link; remove the link"
+            )
+
+
+def check_writable(path: Path) -> None:
+    """``results.check_writable``, with a disk or permission error reported as one: ``OSError`` naming the file.
+
+    ``results`` reads a file it cannot read as "not a valid result; remove it or pass
+    overwrite=True", and that remedy would discard the run's checkpoints over a disk fault.
+    """
+    try:
+        results.check_writable(path)
+    except (FileExistsError, results.ResultsError) as err:
+        cause = _os_cause(err)
+        if cause is None:
+            raise
+        raise OSError(
+            cause.errno,
+            f"cannot read {path} ({cause.strerror}): a disk or permission error, not an invalid result; "
+            f"nothing was changed",
+        ) from err
+
+
+def _os_cause(err: BaseException) -> OSError | None:
+    """The operating system's error behind ``err`` (along ``__cause__``), if any."""
+    cause = err.__cause__
+    while cause is not None:
+        if isinstance(cause, OSError) and cause.errno is not None:
+            return cause
+        cause = cause.__cause__
+    return None
+
+
+def write_result(result: results.Result, path: Path, overwrite: bool) -> None:
+    """``results.write_result``, its check for a finished result done by ``check_writable``."""
+    if not overwrite:
+        check_writable(path)
+    results.write_result(result, path, overwrite=True)
 
 
 def _drop_checkpoints(folder: Path) -> None:

@@ -44,9 +44,13 @@ class _Evaluator:
             if any(ends):
                 raise RuntimeError("evaluation episodes must all have the same length")
         if self.video_dir is not None:
-            _write_video(self.video_dir / f"eval_step{step:08d}.mp4", frames)
+            _write_video(self.video_path(step), frames)
         blocks = np.array([o[4]["blocks_in_goal"] for o in out])
         return EvalPoint(step=step, eval_score=float(blocks.mean() / NUM_DEBRIS), eval_return=float(returns.mean()))
+
+    def video_path(self, step: int) -> Path:
+        """Where the evaluation at ``step`` writes its video (with a ``video_dir``)."""
+        return self.video_dir / f"eval_step{step:08d}.mp4"  # type: ignore[operator]
 
     def close(self) -> None:
         for env in self.envs:

@@ -15,7 +15,6 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any, Final
 
-import torch
 from stable_baselines3.common.logger import Logger
 from tqdm import tqdm
 
@@ -30,13 +29,15 @@ from mqme_bench.protocol.checkpoints import (
     _load_checkpoint,
     _save_checkpoint,
     _save_model,
+    check_writable,
     run_lock,
+    write_result,
 )
 from mqme_bench.protocol.config import MAX_SEED, SEED_BLOCK, ProtocolConfig
 from mqme_bench.protocol.envs import make_training_env
 from mqme_bench.protocol.evaluation import _Evaluator, random_policy_reference
-from mqme_bench.protocol.sac import _new_model
-from mqme_bench.protocol.tracking import Tracking, _import_wandb, _Progress, _Scalars, _summary_writer
+from mqme_bench.protocol.sac import _new_model, resolve_device
+from mqme_bench.protocol.tracking import Tracking, _import_wandb, _Progress, _Scalars, _summary_writer, show_progress
 from mqme_bench.results import DatasetUsed, LabelsUsed, MethodFile, Result, RewardInfo
 
 RESULT_FILE: Final = "result.json"
@@ -65,12 +66,6 @@ def _check_provenance(reward_info: RewardInfo, datasets: Sequence[DatasetUsed], 
         raise ValueError(f"reward_info.kind must be 'learned' for a reward callable, got {reward_info.kind!r}")
 
 
-def _device(device: str) -> str:
-    if device == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    return device
-
-
 def run(
     method: str,
     reward: RewardFn | None = None,
@@ -87,7 +82,7 @@ def run(
     method_args: Mapping[str, Any] | None = None,
     device: str = "auto",
     overwrite: bool = False,
-    progress: bool = True,
+    progress: bool | None = None,
     on_step: Callable[[int], None] | None = None,
     capture_video: bool = False,
     tracking: Tracking | None = None,
@@ -117,17 +112,21 @@ def run(
             test demos, ``mqme_bench.data.test_demos``).
         method_file: the file that produced the run (``results.method_file_info(__file__)``).
         method_args: the method's own arguments, recorded as they are.
-        device: torch device, ``"auto"`` = CUDA if available.
+        device: torch device, ``"auto"`` = CUDA if available; ``ValueError`` for one this machine
+            lacks (``protocol.resolve_device``).
         overwrite: replace a finished result and discard checkpoints in ``out_dir``.
-        progress: show a progress bar with the latest evaluation.
+        progress: show a progress bar with the latest evaluation; ``None``: only when stderr is a
+            terminal, unless the environment variable ``MQME_PROGRESS`` is ``1`` (or ``0``: never).
         on_step: called with the env steps so far after every vector step (tests use it to
             simulate a crash).
         capture_video: write the first evaluation episode of every evaluation as
-            ``out_dir/videos/eval_step<step>.mp4``.
-        tracking: mirror the TensorBoard logs to Weights & Biases (``pip install wandb``).
+            ``out_dir/videos/eval_step<step>.mp4`` (uploaded as ``videos/eval`` with ``tracking``).
+        tracking: mirror the TensorBoard logs to Weights & Biases (``pip install wandb``), saving
+            the code of the running script.
     """
     emb = get_embodiment(embodiment)
     _check_run(config, emb, seed)
+    device = resolve_device(device)
     wandb = _import_wandb() if tracking is not None else None
     datasets = list(datasets)
     if reward is None:
@@ -155,9 +154,8 @@ def run(
             shutil.rmtree(ckpt_dir, ignore_errors=True)
             shutil.rmtree(out / "tb", ignore_errors=True)
         else:
-            results.check_writable(result_path)
+            check_writable(result_path)
         started = time.perf_counter()
-        device = _device(device)
         identity = {
             "method": method,
             "config": config.to_dict(),
@@ -199,6 +197,7 @@ def run(
                 config=results.jsonable(hyperparameters),
                 dir=str(out),
                 sync_tensorboard=True,
+                save_code=True,
             )
         # Events after the checkpoint belong to the lost segment: drop them (everything, when
         # starting over), so the logs hold each step once, as result.json does.
@@ -240,11 +239,18 @@ def run(
             if writer is not None:
                 writer.add_scalar("charts/eval_score", point.eval_score, point.step)
                 writer.add_scalar("charts/eval_return", point.eval_return, point.step)
+            if wandb is not None and video_dir is not None:
+                video = wandb.Video(str(evaluator.video_path(point.step)), format="mp4")
+                wandb.log({"videos/eval": video, "global_step": point.step})
 
         desc = f"{method} {emb.name} seed {seed}"
         try:
             with tqdm(
-                total=config.total_steps, initial=model.num_timesteps, desc=desc, unit="step", disable=not progress
+                total=config.total_steps,
+                initial=model.num_timesteps,
+                desc=desc,
+                unit="step",
+                disable=not show_progress(progress),
             ) as bar:
                 callback = _Progress(bar, writer, config.n_envs, on_step)
                 if not state["curve"]:
@@ -255,7 +261,7 @@ def run(
                     if model.num_timesteps % config.checkpoint_every == 0 and model.num_timesteps < config.total_steps:
                         state["wall_time_s"] = wall_before + time.perf_counter() - started
                         _save_checkpoint(ckpt_dir, model, venv, state)
-                        results.write_result(result("running"), result_path, overwrite=overwrite)
+                        write_result(result("running"), result_path, overwrite)
         finally:
             if writer is not None:
                 writer.close()
@@ -265,7 +271,7 @@ def run(
             venv.close()
         final = result("finished")
         _save_model(model, out / "model.zip")
-        results.write_result(final, result_path, overwrite=overwrite)
+        write_result(final, result_path, overwrite)
         _drop_checkpoints(ckpt_dir)
         return final
 
@@ -280,7 +286,7 @@ def run_random_policy(
     """Evaluate the random policy on ``config``'s evaluation episodes; write ``out_dir/result.json`` (``random``)."""
     path = Path(out_dir) / RESULT_FILE
     if not overwrite:
-        results.check_writable(path)
+        check_writable(path)
     started = time.perf_counter()
     point = random_policy_reference(embodiment, config.eval_episodes, seed, config.frame_stack)
     git_commit, git_dirty = results.git_state()
@@ -296,5 +302,5 @@ def run_random_policy(
         git_commit=git_commit,
         git_dirty=git_dirty,
     )
-    results.write_result(result, path, overwrite=overwrite)
+    write_result(result, path, overwrite)
     return result

@@ -1,12 +1,15 @@
-"""The protocol's logs: TensorBoard scalars (SB3's renamed to CleanRL's), the progress callback, W&B tracking.
+"""The protocol's logs: TensorBoard scalars (SB3's renamed to CleanRL's), progress bars, W&B tracking.
 
 SB3's logger output goes to ``losses/*`` and ``charts/SPS`` (``_Scalars``), training episodes to
 ``charts/episodic_*`` (``_Progress``, which also advances the progress bar); ``Tracking`` mirrors
-the TensorBoard logs to Weights & Biases.
+the TensorBoard logs (and the evaluation videos) to Weights & Biases. ``show_progress`` decides
+whether bars are drawn: a log file or a pipe gets none unless asked (``MQME_PROGRESS=1``).
 """
 
 from __future__ import annotations
 
+import os
+import sys
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,6 +33,24 @@ class Tracking:
     entity: str | None = None
 
 
+PROGRESS_ENV: Final = "MQME_PROGRESS"
+
+
+def show_progress(progress: bool | None) -> bool:
+    """Whether to draw progress bars: ``True``/``False`` as given; ``None`` (the default) decides from the output.
+
+    ``None`` draws them only when stderr is a terminal, as tqdm's ``disable=None`` does: in a log
+    file or a pipe a bar becomes a line per refresh. The environment variable ``MQME_PROGRESS``
+    overrides that choice: ``1`` draws them anyway, ``0`` never.
+    """
+    if progress is not None:
+        return progress
+    forced = os.environ.get(PROGRESS_ENV)
+    if forced in ("0", "1"):
+        return forced == "1"
+    return sys.stderr is not None and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
+
+
 def _import_wandb() -> Any:
     try:
         import wandb
@@ -40,7 +61,9 @@ def _import_wandb() -> Any:
 
 _SB3_SCALARS: Final = {
     "train/actor_loss": ("losses/actor_loss",),
-    "train/critic_loss": ("losses/critic_loss", "losses/qf_loss"),  # CleanRL's name for the twin-critic loss
+    "train/critic_loss": ("losses/qf_loss",),  # SB3's 0.5 x (qf1_loss + qf2_loss); CleanRL's is their sum
+    "train/qf1_loss": ("losses/qf1_loss",),
+    "train/qf2_loss": ("losses/qf2_loss",),
     "train/qf1_values": ("losses/qf1_values",),
     "train/qf2_values": ("losses/qf2_values",),
     "train/ent_coef": ("losses/alpha",),
