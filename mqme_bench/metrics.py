@@ -7,8 +7,9 @@ the reset frame ``s_0`` earns nothing. So the predicted return sums frames ``1..
 ground-truth return is ``sum(episode.rewards)`` (the ground-truth reward of step ``t`` is the
 fraction of blocks in the goal in ``s_{t+1}``).
 
-Ties are exact float equality; every pair of episodes is compared once (``i < j``), in
-``O(N^2)`` memory and time, which is instant for the paper's 400 demos and fine for thousands.
+Ties are exact float equality; every pair of episodes counts once (``i < j``). Pairs are counted,
+not listed: ``O(N log^2 N)`` time and ``O(N)`` memory (20,000 episodes take milliseconds), with the
+same values as comparing every pair.
 """
 
 from __future__ import annotations
@@ -58,12 +59,6 @@ def reward_frame_size(reward_fn: RewardFn, size: int | None = None) -> int:
     return chosen
 
 
-def _pair_signs(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``sign(x[j] - x[i])`` for every pair ``i < j``, in ``np.triu_indices`` order."""
-    i, j = np.triu_indices(len(x), k=1)
-    return np.sign(x[j] - x[i])
-
-
 def _as_pair(x: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     a, b = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
     if a.ndim != 1 or a.shape != b.shape:
@@ -73,20 +68,76 @@ def _as_pair(x: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.float64], NDArray[n
     return a, b
 
 
+@dataclass(frozen=True)
+class _PairCounts:
+    """How the ``N (N - 1) / 2`` pairs ``i < j`` of two arrays ``a``, ``b`` compare (exact integers).
+
+    ``concordant``/``discordant``: ordered the same/the other way by both; ``tied_a``, ``tied_b``:
+    equal in ``a``, in ``b``; ``tied_both``: equal in both.
+    """
+
+    pairs: int
+    concordant: int
+    discordant: int
+    tied_a: int
+    tied_b: int
+    tied_both: int
+
+
+def _pair_counts(a: NDArray[np.float64], b: NDArray[np.float64]) -> _PairCounts:
+    """``_PairCounts`` of two ``(N,)`` arrays: ties from group sizes, discordant pairs by counting inversions."""
+    ra, rb = np.unique(a, return_inverse=True)[1], np.unique(b, return_inverse=True)[1]
+    n = len(a)
+    tied_a, tied_b = _tied_pairs(ra), _tied_pairs(rb)
+    tied_both = _tied_pairs(ra * n + rb)
+    # Sorted by a, then b: a pair in the wrong order by b is one a orders strictly and b the other way.
+    discordant = _inversions(rb[np.lexsort((rb, ra))])
+    pairs = n * (n - 1) // 2
+    concordant = pairs - tied_a - tied_b + tied_both - discordant
+    return _PairCounts(pairs, concordant, discordant, tied_a, tied_b, tied_both)
+
+
+def _tied_pairs(ranks: NDArray[np.int64]) -> int:
+    """Pairs with equal ``ranks``: the sum of ``t (t - 1) / 2`` over groups of size ``t``."""
+    t = np.unique(ranks, return_counts=True)[1].astype(np.int64)
+    return int((t * (t - 1) // 2).sum())
+
+
+def _inversions(v: NDArray[np.int64]) -> int:
+    """Pairs ``i < j`` with ``v[i] > v[j]`` for ``v`` of ints in ``[0, N)``: a bottom-up merge sort, ``O(N log^2 N)``.
+
+    At each level the array is sorted within blocks of ``width``; for every element of a right
+    block, the elements of its left neighbour that exceed it are counted by a binary search (an
+    offset per block pair keeps all left blocks in one sorted array), then block pairs are merged.
+    """
+    n, count, width = len(v), 0, 1
+    idx = np.arange(n)
+    while width < n:
+        pair, right = idx // (2 * width), (idx // width) % 2 == 1
+        key = pair * n + v
+        left = key[~right]
+        above = np.searchsorted(left, key[right], side="right")
+        end = np.searchsorted(left, (pair[right] + 1) * n, side="left")
+        count += int((end - above).sum())
+        v = np.sort(key) - pair * n
+        width *= 2
+    return count
+
+
 def kendall_tau(x: ArrayLike, y: ArrayLike) -> float | None:
     """Kendall's tau-b between two ``(N,)`` arrays, in ``[-1, 1]``.
 
     ``(C - D) / sqrt((P - Tx) (P - Ty))`` over the ``P = N (N - 1) / 2`` pairs, where ``C`` and
     ``D`` count concordant and discordant pairs and ``Tx``, ``Ty`` the pairs tied in ``x``, in ``y``
     (a pair tied in either counts as neither concordant nor discordant). This is scipy's default
-    ``kendalltau``. ``None`` when undefined: fewer than 2 values, or all of ``x`` or all of ``y`` equal.
+    ``kendalltau`` (which agrees to float round-off). ``None`` when undefined: fewer than 2 values,
+    or all of ``x`` or all of ``y`` equal.
     """
-    a, b = _as_pair(x, y)
-    sx, sy = _pair_signs(a), _pair_signs(b)
-    untied_x, untied_y = np.count_nonzero(sx), np.count_nonzero(sy)
+    c = _pair_counts(*_as_pair(x, y))
+    untied_x, untied_y = c.pairs - c.tied_a, c.pairs - c.tied_b
     if untied_x == 0 or untied_y == 0:
         return None
-    return float(np.dot(sx, sy) / math.sqrt(untied_x * untied_y))
+    return float(c.concordant - c.discordant) / math.sqrt(untied_x * untied_y)
 
 
 def pairwise_accuracy(truth: ArrayLike, pred: ArrayLike) -> tuple[float | None, int]:
@@ -97,14 +148,11 @@ def pairwise_accuracy(truth: ArrayLike, pred: ArrayLike) -> tuple[float | None, 
     ties it, so a constant ``pred`` scores 0.5, like chance. ``None`` (and 0 pairs) when every
     ``truth`` is equal.
     """
-    a, b = _as_pair(truth, pred)
-    st = _pair_signs(a)
-    scored = st != 0
-    n = int(np.count_nonzero(scored))
+    c = _pair_counts(*_as_pair(truth, pred))
+    n = c.pairs - c.tied_a
     if n == 0:
         return None, 0
-    agree = st[scored] * _pair_signs(b)[scored]
-    return float((np.count_nonzero(agree > 0) + 0.5 * np.count_nonzero(agree == 0)) / n), n
+    return float((c.concordant + 0.5 * (c.tied_b - c.tied_both)) / n), n
 
 
 def _average_ranks(x: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -227,3 +227,40 @@ def test_pairwise_accuracy_agrees_with_a_count_over_scipys_pair_signs():
     concordance = np.mean(np.sign(truth[j] - truth[i])[scored] * np.sign(untied[j] - untied[i])[scored])
     assert acc == pytest.approx((1 + concordance) / 2)
     assert stats.kendalltau(truth, untied).statistic == pytest.approx(kendall_tau(truth, untied))
+
+
+def every_pair(x, y) -> tuple[float | None, tuple[float | None, int]]:
+    """Kendall's tau-b and pairwise accuracy by listing every pair, as the metrics once did (O(N^2))."""
+    i, j = np.triu_indices(len(x), k=1)
+    sx, sy = np.sign(x[j] - x[i]), np.sign(y[j] - y[i])
+    ux, uy = np.count_nonzero(sx), np.count_nonzero(sy)
+    tau = None if ux == 0 or uy == 0 else float(np.dot(sx, sy) / math.sqrt(ux * uy))
+    scored = sx != 0
+    agree = sx[scored] * sy[scored]
+    n = int(np.count_nonzero(scored))
+    accuracy = None if n == 0 else float((np.count_nonzero(agree > 0) + 0.5 * np.count_nonzero(agree == 0)) / n)
+    return tau, (accuracy, n)
+
+
+def test_counting_pairs_gives_exactly_the_values_of_listing_them_on_data_with_ties():
+    rng = np.random.default_rng(3)
+    for k in range(400):
+        n = int(rng.integers(0, 90))
+        x = rng.integers(0, int(rng.integers(1, 8)), n) * (-0.5 if k % 5 == 0 else 0.5)  # -0.0 ties 0.0
+        y = rng.normal(size=n) if k % 3 == 0 else rng.integers(0, int(rng.integers(1, 8)), n).astype(float)
+        tau, accuracy = every_pair(x, y)
+        assert kendall_tau(x, y) == tau and pairwise_accuracy(x, y) == accuracy  # bit for bit, not approximately
+
+
+def test_kendall_tau_and_pairwise_accuracy_of_20000_episodes_take_well_under_a_second():
+    import time
+
+    rng = np.random.default_rng(0)
+    truth = rng.integers(0, 301, 20_000) / 3.0  # returns of 0-100 steps in thirds: many ties
+    pred = truth + rng.normal(0, 5, truth.size)
+    start = time.perf_counter()
+    tau, (accuracy, n) = kendall_tau(truth, pred), pairwise_accuracy(truth, pred)
+    assert time.perf_counter() - start < 2.0  # listing the 2e8 pairs took 18 s and several GB
+    assert 0.5 < tau < 1 and 0.5 < accuracy < 1 and n < 20_000 * 19_999 // 2
+    stats = pytest.importorskip("scipy.stats")
+    assert tau == pytest.approx(stats.kendalltau(truth, pred).statistic, abs=1e-12)
