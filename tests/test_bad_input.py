@@ -103,3 +103,37 @@ def test_actions_that_are_not_numbers_get_an_error_naming_the_action(action):
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action must be"):
         env.step(action)
+
+
+# --- Actions: real numbers only (issue 18, point 19) ---------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("action", "named"),
+    [
+        (["0.5", "0.1"], "list of dtype <U3"),
+        (np.array(["0.5", "0.1"]), "ndarray of dtype <U3"),
+        (np.array([b"0.5", b"0.1"]), "ndarray of dtype |S3"),
+        (np.array([0.5 + 1j, 0.1]), "ndarray of dtype complex128"),
+        (np.array([True, False]), "ndarray of dtype bool"),
+        (np.array([0.5, 0.1], dtype=object), "ndarray of dtype object"),
+        (np.ma.masked_array([0.5, 0.1], mask=[True, False]), "a masked array"),
+    ],
+)
+def test_an_action_that_is_not_real_numbers_is_refused_and_leaves_the_episode_intact(action, named):
+    env = gym.make("MQME-Sweep-MediumStick-v0")
+    env.reset(seed=0)
+    before = env.unwrapped._world.state()
+    with pytest.raises(ValueError, match=rf"action must be 2 real numbers \(ints or floats\), got {re.escape(named)}"):
+        env.step(action)
+    np.testing.assert_array_equal(env.unwrapped._world.state(), before)
+
+
+@pytest.mark.parametrize("dtype", [np.float16, np.float32, np.float64, np.int8, np.int64, np.uint8])
+def test_real_actions_of_any_int_or_float_dtype_step_like_their_float64_values(dtype):
+    env = gym.make("MQME-Sweep-MediumStick-v0")
+    env.reset(seed=0)
+    got = env.step(np.array([1, 2], dtype=dtype))[4]["world_state"]
+    env.reset(seed=0)
+    np.testing.assert_array_equal(got, env.step(np.array([1.0, 2.0]))[4]["world_state"])
+    env.step([0.5, 0])  # plain lists of numbers too

@@ -8,6 +8,7 @@ import pickle
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import data_equivalence
 
 import mqme_bench  # noqa: F401 - registers the envs
 
@@ -27,17 +28,45 @@ def test_a_copy_taken_at_reset_steps_exactly_as_the_original(env_id, copier):
         np.testing.assert_array_equal(ours[4]["world_state"], theirs[4]["world_state"])
 
 
-def test_a_copy_taken_mid_episode_goes_on_to_round_off(env_id):
+COPIERS = {"deepcopy": copy.deepcopy, "pickle": lambda e: pickle.loads(pickle.dumps(e))}
+
+
+@pytest.mark.parametrize("copier", COPIERS)
+def test_a_copy_taken_at_any_step_steps_exactly_as_the_original(env_id, copier):
+    """Bit for bit (``data_equivalence(exact=True)``) on every later step, over 20 seeds and three copy times.
+
+    Copies of the bodies alone (pymunk's) drifted after contacts, by up to 0.47 world units.
+    """
     env = gym.make(env_id)
-    env.reset(seed=5)
-    actions = _actions(env, 60, seed=1)
-    for a in actions[:25]:
+    for seed in range(20):
+        env.reset(seed=seed)
+        actions = _actions(env, 45, seed=seed)
+        actions[:, 0] = np.abs(actions[:, 0])  # mostly forward: into the blocks, so there are contacts to copy
+        twins = {}
+        for t, a in enumerate(actions):
+            if t in (5, 20, 35):
+                twins[t] = COPIERS[copier](env)
+            ours = env.step(a)
+            for copied_at, twin in twins.items():
+                theirs = twin.step(a)
+                assert data_equivalence(ours, theirs, exact=True), (seed, copied_at, t)
+        assert all(twin.unwrapped.style == env.unwrapped.style for twin in twins.values())
+
+
+def test_a_copy_of_a_copy_and_of_an_env_started_from_a_world_state_are_exact():
+    env = gym.make("MQME-Sweep-Gripper-v0")
+    _, info = env.reset(seed=3)
+    actions = _actions(env, 30, seed=3)
+    for a in actions[:10]:
+        info = env.step(a)[4]
+    env.reset(seed=4, options={"world_state": info["world_state"]})
+    for a in actions[10:20]:
         env.step(a)
-    twin = copy.deepcopy(env)
-    for a in actions[25:]:
-        ours, theirs = env.step(a)[4]["world_state"], twin.step(a)[4]["world_state"]
-        np.testing.assert_allclose(ours, theirs, atol=1e-6)
-    assert env.unwrapped.style == twin.unwrapped.style
+    twin = copy.deepcopy(copy.deepcopy(env))
+    for a in actions[20:]:
+        assert data_equivalence(env.step(a), twin.step(a), exact=True)
+    fresh = copy.deepcopy(gym.make("MQME-Sweep-Gripper-v0"))  # never reset: no world to rebuild
+    assert data_equivalence(fresh.reset(seed=5), env.reset(seed=5), exact=True)
 
 
 def test_reset_from_a_world_state_starts_there(env_id):
@@ -56,7 +85,8 @@ def test_reset_from_a_world_state_starts_there(env_id):
     [
         (np.zeros(19), r"shape \(20,\)"),
         (np.full(20, np.nan), "finite"),
-        ("abc", "20 numbers"),
+        ("abc", "20 real numbers"),
+        (np.zeros(20, complex), "20 real numbers"),
         (np.r_[5.0, np.zeros(19)], "outside the arena"),
         (np.r_[np.zeros(14), np.ones(6)], "no fingers"),
     ],

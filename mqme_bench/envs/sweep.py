@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from mqme_bench.envs import geometry as g
 from mqme_bench.envs.embodiments import DYNAMICS_RANGES, EMBODIMENTS, Dynamics, get_embodiment
 from mqme_bench.envs.render import SceneStyle, get_renderer
-from mqme_bench.envs.world import CONTROL_HZ, Scene, World, check_world_state, state_observation
+from mqme_bench.envs.world import CONTROL_HZ, Scene, World, as_real, check_world_state, state_observation
 
 OBS_TYPES: Final = ("state", "pixels", "state_pixels")
 LAYOUTS: Final = ("random", "demo")
@@ -41,7 +41,9 @@ class SweepEnv(gym.Env):
     | 2 | grip (gripper) | finger target ``clip(pi/8 - a2, 0, pi/8)``: a2 <= 0 open, a2 >= 0.393 closed |
 
     Out-of-range actions are not rejected: they are clipped exactly as the original does
-    (the table above), so a0 = 5 drives at 0.8 units/s. NaN or inf raise ``ValueError``.
+    (the table above), so a0 = 5 drives at 0.8 units/s. NaN or inf raise ``ValueError``, as do
+    actions that are not real numbers (ints or floats of any width): strings, complex, bool,
+    object and masked arrays.
 
     ## Observation Space
     ``obs_type="state"`` (default): ``Box(float32)`` of 16 (17 for the gripper), the
@@ -74,9 +76,11 @@ class SweepEnv(gym.Env):
     option is refused.
 
     ## Copying
-    ``copy.deepcopy(env)`` and ``pickle`` work at any time (the Chipmunk handles are rebuilt). A
-    copy taken at a reset steps exactly as the original; one taken mid-episode may differ by
-    round-off (about 1e-9 after contacts: Chipmunk's contact caches are not copied).
+    ``copy.deepcopy(env)`` and ``pickle`` work at any time, and the copy steps exactly as the
+    original (the same observations, rewards and infos, bit for bit, under the same actions): it
+    rebuilds its world by replaying the episode from its reset (``World.replay``), since pymunk
+    does not copy Chipmunk's contact caches. A copy thus costs about one step's time per step
+    played so far (at most 100).
 
     ## Episode End
     Truncation only, after 100 steps (50 for LongStick), by the registered ``TimeLimit``.
@@ -229,10 +233,7 @@ class SweepEnv(gym.Env):
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self._world is None:
             raise RuntimeError("call reset() before step()")
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"action must be {self.action_space.shape[0]} real numbers, got {action!r}") from err
+        a = as_real(action, "action", self.action_space.shape[0])
         if a.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
         if not np.isfinite(a).all():
@@ -242,6 +243,18 @@ class SweepEnv(gym.Env):
         blocks = self._count_in_goal()
         reward = self._dense_reward() if self.dense_reward else blocks / g.NUM_DEBRIS
         return self._observation(), reward, False, False, self._info(blocks)
+
+    def __getstate__(self) -> dict[str, Any]:
+        """What ``copy.deepcopy`` and ``pickle`` keep: everything, the world as its scene and history."""
+        state = dict(self.__dict__)
+        world = state.pop("_world")
+        state["_world"] = None if world is None else (world.scene, world.history)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        recipe = state.pop("_world")
+        self.__dict__.update(state)
+        self._world = None if recipe is None else World.replay(self.embodiment, *recipe)
 
     def _count_in_goal(self) -> int:
         return int(g.blocks_in_goal(self._state, self._world.scene.debris_shapes)[0])

@@ -4,6 +4,11 @@ A ``World`` is built fresh for every episode (as the original does) and advanced
 step at a time: 8 Hz control, 10 sub-steps of 12.5 ms, 10 solver iterations. It knows
 nothing of rendering, observations or rewards; it only simulates and reports its
 ``state()``, the vector of body poses from which everything else is derived.
+
+A world keeps its ``history`` (every ``set_state`` and ``step`` since it was built), so
+``World.replay`` rebuilds it bit for bit: Chipmunk's solver state (its cached contacts and their
+impulses) is not copied by pymunk, so a ``copy.deepcopy`` of a ``World`` (pymunk's copy of the
+bodies) may drift from the original by round-off after contacts. The env copies by replay.
 """
 
 from __future__ import annotations
@@ -65,7 +70,24 @@ class World:
         ]
         self.robot = Robot(embodiment, space, scene.dynamics, g.DEMO_ROBOT_POSE)
         self._dt = 1.0 / CONTROL_HZ / SUBSTEPS
+        self.history: list[tuple[str, NDArray[np.float64]]] = []
         self._bind()
+
+    @classmethod
+    def replay(cls, embodiment: Embodiment, scene: Scene, history: list[tuple[str, NDArray[np.float64]]]) -> World:
+        """A fresh world of ``scene`` taken through ``history``: bit for bit the world that lived it.
+
+        ``history`` is a world's ``history``: ``("set_state", state)`` and ``("step", action)``
+        entries in order. The same operations from the same start give the same Chipmunk state,
+        contact caches included, which no copy of the bodies carries.
+        """
+        world = cls(embodiment, scene)
+        for kind, value in history:
+            if kind == "set_state":
+                world.set_state(value)
+            else:
+                world.step(value)
+        return world
 
     def _bind(self) -> None:
         """Cache the raw Chipmunk handles the hot loops use (rebuilt after unpickling)."""
@@ -127,6 +149,7 @@ class World:
 
     def step(self, action: NDArray[np.float64]) -> None:
         """Advance one env step under ``action`` (finite, shape ``(action_dim,)``)."""
+        self.history.append(("step", np.array(action, np.float64)))
         robot, dt = self.robot, self._dt
         robot.set_action(action)
         # cpSpaceStep directly: pymunk's Space.step only adds bookkeeping for callbacks and
@@ -142,6 +165,7 @@ class World:
         Velocities are zero and the robot's controller is aligned with its body, as at a reset;
         the caller checks that ``state`` is valid (``check_world_state``).
         """
+        self.history.append(("set_state", np.array(state, np.float64)))
         poses = [(state[k], state[k + 1], state[k + 2]) for k in range(0, 12, 3)]
         for body, (x, y, angle) in zip((self.robot.body, *self.debris), poses):
             body.position, body.angle = (float(x), float(y)), float(angle)
@@ -176,12 +200,28 @@ POSITION_LIMIT: Final = 1.2
 """How far from the centre a body may sit in a world state handed to ``reset`` (the walls are at 1.1)."""
 
 
+def as_real(value: Any, name: str, size: int) -> NDArray[np.float64]:
+    """``value`` as a float64 array if it holds real numbers (ints or floats, of any width), else ``ValueError``.
+
+    Refused, naming ``name`` and its ``size`` real numbers: strings (``"0.5"``) and arrays of
+    them, complex numbers (their imaginary part would be dropped), bools, objects, masked arrays
+    (their mask would be ignored) and anything numpy cannot make an array of.
+    """
+    want = f"{name} must be {size} real numbers (ints or floats)"
+    if np.ma.isMaskedArray(value):
+        raise ValueError(f"{want}, got a masked array")
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{want}, got {type(value).__name__}") from err
+    if arr.dtype.kind not in "iuf":
+        raise ValueError(f"{want}, got {type(value).__name__} of dtype {arr.dtype}")
+    return arr.astype(np.float64)
+
+
 def check_world_state(state: Any, embodiment: Embodiment) -> NDArray[np.float64]:
     """``state`` as a ``(STATE_DIM,)`` float64 world state, or ``ValueError`` saying what is wrong with it."""
-    try:
-        arr = np.asarray(state, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"world_state must be {g.STATE_DIM} numbers, got {type(state).__name__}") from err
+    arr = as_real(state, "world_state", g.STATE_DIM)
     if arr.shape != (g.STATE_DIM,):
         raise ValueError(f"world_state must have shape ({g.STATE_DIM},), got {arr.shape}")
     if not np.isfinite(arr).all():
