@@ -216,7 +216,7 @@ def run_lock(folder: Path):
 
     Two runs in one folder would overwrite each other's checkpoints and logs; the lock is released
     when the run ends, also when it is killed (the operating system drops it with the process),
-    and its file is removed on release (a killed run leaves it, empty of meaning, for the next).
+    and its file is removed on release (one a killed run leaves behind is taken over by the next run).
     Holding it, no other writer is alive, so temporary files of interrupted writes are removed.
 
     Links never redirect the run's writes: ``ValueError`` naming the path if ``.lock`` is not a
