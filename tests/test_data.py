@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import errno
+import hmac
 import json
 import multiprocessing
 import os
 import shutil
 import socket
+import stat
 import threading
+import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -18,14 +21,16 @@ from filelock import FileLock
 
 import mqme_bench
 from mqme_bench import cli
-from mqme_bench.data import DatasetCard, DatasetError, get_card, load, verify
+from mqme_bench.data import DatasetCard, DatasetError, frame_cache, get_card, load, verify
 from mqme_bench.data import build as build_module
 from mqme_bench.data import cards as cards_module
 from mqme_bench.data.build import build, generate_embodiment, record_manifest
 from mqme_bench.data.cards import SPLITS
 from mqme_bench.data.dataset import FILES, GENERATION_FILE, manifest_of, sha256_file, write_split
 from mqme_bench.data.splits import load_or_build
+from mqme_bench.envs.render import SceneStyle
 
+ROOT = Path(__file__).resolve().parent.parent
 TINY = DatasetCard(
     id="tiny-sweep-v0",
     description="two embodiments, a handful of episodes: for tests",
@@ -393,33 +398,114 @@ def test_an_embodiment_asked_for_twice_or_unknown_is_refused(tiny):
         load(card, embodiments=["disk"], root=root)
 
 
+@pytest.fixture(autouse=True)
+def frame_key(tmp_path_factory, monkeypatch) -> Path:
+    """The frame cache's key file in a folder of this test's own (made afresh on first use)."""
+    path = tmp_path_factory.mktemp("home") / "frame-cache.key"
+    monkeypatch.setattr(frame_cache, "key_file", lambda: path)
+    frame_cache._key.cache_clear()
+    yield path
+    frame_cache._key.cache_clear()
+
+
+def cache_entry(episode, cache_dir: Path, size: int = 32) -> tuple[Path, Path, bytes]:
+    """An episode's cached file, its record, and its content key."""
+    path = frame_cache.entry_path(cache_dir, episode.dataset_id, episode.embodiment, episode.split,
+                                  episode.episode_id, (size, size))  # fmt: skip
+    key = frame_cache.content_key(episode.states, SceneStyle(embodiment=episode.embodiment), (size, size))
+    return path, frame_cache.record_path(path), key
+
+
 def test_a_tampered_or_misshapen_frame_cache_is_rendered_again_never_returned(tiny, tmp_path):
     card, root = tiny
     episode = load(card, split="test", embodiments=["longstick"], root=root)[0]
     frames = episode.frames(32, cache_dir=tmp_path)
-    path = tmp_path / card.id / "longstick" / "test" / "32x32" / f"{episode.episode_id}.npy"
-    record = path.with_suffix(".json")
-    expected = {"sha256": sha256_file(path), "shape": list(frames.shape), "dtype": "uint8"}
-    assert json.loads(record.read_text()) == expected
+    path, record, key = cache_entry(episode, tmp_path)
+    assert sorted(json.loads(record.read_text())) == ["dtype", "hmac", "shape"]
+    assert frame_cache.read(path, key, frames.shape) is not None
 
-    def with_matching_record(array: np.ndarray) -> None:  # a file whose record agrees: only shape/dtype can tell
-        np.save(path, array)
-        shape, dtype = list(array.shape), str(array.dtype)
-        record.write_text(json.dumps({"sha256": sha256_file(path), "shape": shape, "dtype": dtype}))
+    def sha256_record() -> None:  # the old record: a sha256 anyone can recompute for an edited file
+        np.save(path, np.zeros_like(frames))
+        record.write_text(json.dumps({"sha256": sha256_file(path), "shape": list(frames.shape), "dtype": "uint8"}))
+
+    def foreign_key_record() -> None:  # edited by someone without this user's key
+        np.save(path, np.zeros_like(frames))
+        mac = hmac.new(b"not the key", key + path.read_bytes(), "sha256").hexdigest()
+        record.write_text(json.dumps({"hmac": mac, "shape": list(frames.shape), "dtype": "uint8"}))
 
     tampering = [
         lambda: np.save(path, np.zeros_like(frames)),  # all black
         lambda: path.write_bytes(path.read_bytes()[:-100]),  # truncated
-        lambda: with_matching_record(frames[:2]),  # too few frames
-        lambda: with_matching_record(frames.astype(np.float32)),  # another dtype
-        lambda: record.unlink(),  # no record (a cache written before records)
+        sha256_record,
+        foreign_key_record,
+        lambda: frame_cache.write(path, key, frames[:2]),  # a record that agrees: only the shape can tell
+        lambda: frame_cache.write(path, key, frames.astype(np.float32)),  # ... or the dtype
+        lambda: record.unlink(),  # no record
     ]
     for tamper in tampering:
         tamper()
         np.testing.assert_array_equal(episode.frames(32, cache_dir=tmp_path), frames)
         np.testing.assert_array_equal(np.load(path), frames)  # rewritten
-        assert json.loads(record.read_text())["sha256"] == sha256_file(path)
+        assert frame_cache.read(path, key, frames.shape) is not None
     assert sorted(p.name for p in path.parent.iterdir()) == [record.name, path.name]  # no temporary files left
+    assert stat.S_IMODE(frame_key_path().stat().st_mode) == 0o600
+
+
+def frame_key_path() -> Path:
+    return frame_cache.key_file()
+
+
+def test_a_cache_entry_copied_from_another_episode_is_a_miss(tiny, tmp_path):
+    card, root = tiny
+    first, second = load(card, split="train", embodiments=["gripper"], root=root)[:2]
+    want = second.frames(32)
+    first.frames(32, cache_dir=tmp_path)
+    source, source_record, _ = cache_entry(first, tmp_path)
+    target, target_record, _ = cache_entry(second, tmp_path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy(source, target)
+    shutil.copy(source_record, target_record)
+    np.testing.assert_array_equal(second.frames(32, cache_dir=tmp_path), want)
+
+
+@pytest.mark.parametrize("which", ["frames", "record"])
+@pytest.mark.parametrize("what", ["fifo", "link to /dev/zero", "link to a copy"])
+def test_a_cache_file_that_is_not_a_regular_file_neither_hangs_nor_is_read(tiny, tmp_path, which, what):
+    card, root = tiny
+    episode = load(card, split="test", embodiments=["longstick"], root=root)[0]
+    want = episode.frames(32, cache_dir=tmp_path)
+    path, record, _ = cache_entry(episode, tmp_path)
+    victim = path if which == "frames" else record
+    copy = Path(shutil.copy(victim, tmp_path / "copy"))
+    victim.unlink()
+    if what == "fifo":
+        os.mkfifo(victim)
+    else:  # a link is never followed, to a device or even to the right bytes (nor written through)
+        victim.symlink_to("/dev/zero" if what == "link to /dev/zero" else copy)
+    got = {}
+    reader = threading.Thread(target=lambda: got.setdefault("frames", episode.frames(32, cache_dir=tmp_path)))
+    reader.daemon = True
+    reader.start()
+    reader.join(timeout=20)
+    assert not reader.is_alive(), "reading the cache hung"
+    np.testing.assert_array_equal(got["frames"], want)
+    assert victim.is_file() and not victim.is_symlink()  # replaced by a regular file
+    assert copy.read_bytes() == victim.read_bytes()
+
+
+def test_temporary_files_a_killed_writer_left_are_removed_by_the_next_write(tiny, tmp_path):
+    card, root = tiny
+    episode = load(card, split="test", embodiments=["longstick"], root=root)[0]
+    path, record, _ = cache_entry(episode, tmp_path)
+    path.parent.mkdir(parents=True)
+    stale = [path.with_name(path.name + ".tmp4242.0badf00d"), record.with_name(record.name + ".tmp4242.0badf00d")]
+    live = path.with_name(path.name + ".tmp99.12345678")  # another writer's, seconds old: kept
+    for tmp in [*stale, live]:
+        tmp.write_bytes(b"partial")
+    for tmp in stale:
+        os.utime(tmp, (time.time() - 3600, time.time() - 3600))
+    episode.frames(32, cache_dir=tmp_path)
+    assert sorted(p.name for p in path.parent.iterdir()) == sorted([path.name, record.name, live.name])
 
 
 @pytest.fixture
@@ -471,3 +557,98 @@ def test_a_read_only_data_root_is_a_one_line_error_naming_it(tiny, shipped, read
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "\n" not in err
     assert str(data) in err and "$MQME_DATA_DIR" in err
+
+
+def test_a_load_parses_the_bytes_it_hashed_even_if_a_file_is_swapped_in_between(tiny, tmp_path, monkeypatch):
+    card, _ = tiny
+    folder = _copy(tiny, tmp_path)
+    path = folder / "longstick" / "train" / "rewards.npy"
+    real_load, swapped = np.load, []
+
+    def swap_then_load(*args, **kwargs):  # another process replaces a file once every hash has been taken
+        if not swapped:
+            tampered = tmp_path / "tampered.npy"
+            np.save(tampered, np.ones_like(real_load(path)))
+            os.replace(tampered, path)
+            swapped.append(path)
+        return real_load(*args, **kwargs)
+
+    monkeypatch.setattr(np, "load", swap_then_load)
+    episodes = load(card, split="train", embodiments="longstick", root=tmp_path)
+    assert swapped and not any(np.all(e.rewards == 1) for e in episodes)  # the verified bytes, not the swapped ones
+    monkeypatch.setattr(np, "load", real_load)
+    with pytest.raises(DatasetError, match=r"longstick/train/rewards\.npy: sha256"):
+        load(card, split="train", embodiments="longstick", root=tmp_path)
+
+
+def test_loads_during_a_force_rebuild_get_the_old_or_the_new_dataset_whole(tiny, tmp_path, monkeypatch):
+    card, _ = tiny
+    _copy(tiny, tmp_path)
+    real_rename = Path.rename
+
+    def slow_rename(self, target):  # widen the moment between moving the old build aside and the new one in
+        out = real_rename(self, target)
+        if str(target).endswith(".old"):
+            time.sleep(0.5)
+        return out
+
+    monkeypatch.setattr(Path, "rename", slow_rename)
+    done, loads, errors = threading.Event(), [], []
+
+    def reader() -> None:
+        while not done.is_set():
+            try:
+                loads.append(len(load(card, split=None, root=tmp_path)))
+            except Exception as err:  # any failure is the bug
+                errors.append(err)
+
+    thread = threading.Thread(target=reader)  # one: CPython 3.11's ast (numpy's header parser) is not thread-safe
+    thread.start()
+    try:
+        build(card, root=tmp_path, force=True, progress=False, workers=1)
+    finally:
+        done.set()
+        thread.join(timeout=60)
+    assert not errors, errors[:2]
+    assert loads and set(loads) == {12}
+    verify(card, root=tmp_path)
+
+
+def test_a_data_file_that_is_a_fifo_is_refused_without_hanging(tiny, tmp_path):
+    card, _ = tiny
+    folder = _copy(tiny, tmp_path)
+    path = folder / "gripper" / "test" / "states.npy"
+    path.unlink()
+    os.mkfifo(path)
+    with pytest.raises(DatasetError, match=r"gripper/test/states\.npy: unreadable \(.* not a regular file\)"):
+        load(card, split="test", embodiments=["gripper"], root=tmp_path)
+
+
+def test_no_embodiments_is_an_error_and_a_bare_name_is_one_embodiment(tiny):
+    card, root = tiny
+    with pytest.raises(ValueError, match=r"no embodiments asked for; name some of \['longstick', 'gripper'\]"):
+        load(card, embodiments=[], root=root)
+    one = load(card, embodiments="gripper", root=root)
+    assert one.embodiments == ("gripper",) and len(one) == len(load(card, embodiments=["gripper"], root=root))
+
+
+def test_a_dataset_id_with_thousands_of_version_digits_is_a_clear_error_naming_it(tmp_path):
+    from mqme_bench.data.export import minari_dataset_id
+    from mqme_bench.results import ResultsError, read_result
+
+    huge = "a-v" + "9" * 5000
+    with pytest.raises(ValueError, match=r"dataset id 'a-v9999.*\.\.\. \(5003 characters\) must look like 'name-v0'"):
+        DatasetCard(**{**TINY.__dict__, "id": huge})
+    with pytest.raises(ValueError, match=r"unknown dataset 'a-v9999.*\(5003 characters\); known datasets"):
+        get_card(huge)
+    with pytest.raises(ValueError, match="must look like 'name-v0'"):
+        minari_dataset_id(huge, "gripper", "train")
+    with pytest.raises(ValueError, match="unknown dataset"):
+        get_card("a" * 300 + "-v0")  # too long a name for a card's file: refused before any file is looked up
+    result = ROOT / "leaderboard" / "submissions" / "goal_classifier__mediumstick__quick" / "seed0" / "result.json"
+    data = json.loads(result.read_text())
+    data["datasets"][0]["id"] = huge
+    bad = tmp_path / "result.json"
+    bad.write_text(json.dumps(data))
+    with pytest.raises(ResultsError, match=r"(?s)result\.json.*datasets\[0\]\.id"):
+        read_result(bad)

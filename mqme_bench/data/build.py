@@ -8,7 +8,9 @@ train before test; identical episodes are never kept twice. The same card gives 
 
 A build holds ``<root>/<id>.lock`` from start to end (concurrent builds of one dataset run one after
 the other; the later finds the earlier's result), writes into ``<id>.partial`` and renames it into
-place; an existing dataset is reused only if it verifies, and replaced only under ``force``.
+place; an existing dataset is reused only if it verifies, and replaced only under ``force``. The
+renames happen under the dataset's swap lock (``files.swap_lock``), which every ``load`` shares
+while it reads: a load during a ``--force`` rebuild gets the old dataset or the new one, whole.
 
 Generator ``"near_miss"`` (the near-miss stress set): episode k may end with at most
 ``k mod 3`` blocks in the goal. Before every step that has a block near the goal band, the step
@@ -49,6 +51,7 @@ from mqme_bench.data.dataset import (
     write_generation,
     write_split,
 )
+from mqme_bench.data.files import swap_lock
 from mqme_bench.envs import geometry as g
 from mqme_bench.envs.embodiments import get_embodiment
 from mqme_bench.experts import make_expert
@@ -318,12 +321,14 @@ def _check_existing(final: Path, card: DatasetCard, check: bool) -> None:
 
 def _replace(tmp: Path, final: Path) -> None:
     """Rename the finished ``tmp`` to ``final``. An existing ``final`` (``force``) is first renamed aside to
-    ``<id>.old`` and removed after, so readers never meet a half-deleted dataset."""
+    ``<id>.old`` and removed after; both renames happen under the swap lock, so no load runs between them
+    (it would find no dataset) or reads a file of the old one as it is removed."""
     old = final.with_name(final.name + ".old")
     _remove(old)
-    if final.exists() or final.is_symlink():
-        final.rename(old)
-    tmp.rename(final)
+    with swap_lock(final.parent, final.name, exclusive=True):
+        if final.exists() or final.is_symlink():
+            final.rename(old)
+        tmp.rename(final)
     _remove(old)
 
 

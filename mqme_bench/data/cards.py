@@ -18,7 +18,10 @@ from mqme_bench.envs.render import RENDERER_VERSION
 
 CARDS_DIR = Path(__file__).parent / "cards"
 SPLITS = ("train", "test")
-ID_PATTERN = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*-v\d+$")
+ID_PATTERN = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*-v\d{1,6}$")
+"""A dataset id: lowercase words joined by ``-``, then ``-v`` and a version of at most 6 digits."""
+MAX_ID_LENGTH = 100
+"""Longest dataset id (a card's file name is the id)."""
 GENERATORS = ("noisy_expert", "near_miss")
 
 
@@ -56,8 +59,11 @@ class DatasetCard:
     def __post_init__(self) -> None:
         if self.generator not in GENERATORS:
             raise ValueError(f"card {self.id}: unknown generator {self.generator!r}; choose from {list(GENERATORS)}")
-        if not ID_PATTERN.match(self.id):
-            raise ValueError(f"dataset id {self.id!r} must look like 'name-v0'")
+        if not is_dataset_id(self.id):
+            raise ValueError(
+                f"dataset id {_shown(self.id)} must look like 'name-v0' (a version of at most 6 digits, "
+                f"at most {MAX_ID_LENGTH} characters)"
+            )
         unknown = [e for e in self.embodiments if e not in EMBODIMENTS]
         if unknown:
             raise ValueError(f"card {self.id}: unknown embodiments {unknown}; choose from {sorted(EMBODIMENTS)}")
@@ -124,6 +130,16 @@ class DatasetCard:
         return cls(**data)
 
 
+def is_dataset_id(text: object) -> bool:
+    """Whether ``text`` is a well-formed dataset id (``ID_PATTERN``, at most ``MAX_ID_LENGTH`` characters)."""
+    return isinstance(text, str) and len(text) <= MAX_ID_LENGTH and bool(ID_PATTERN.match(text))
+
+
+def _shown(text: str) -> str:
+    """``text`` quoted for an error message, cut to 60 characters."""
+    return repr(text) if len(text) <= 60 else f"{text[:60]!r}... ({len(text)} characters)"
+
+
 def dataset_ids() -> list[str]:
     """Ids of the dataset versions this package ships cards for."""
     return sorted(p.stem for p in CARDS_DIR.glob("*.json"))
@@ -131,9 +147,10 @@ def dataset_ids() -> list[str]:
 
 def get_card(dataset_id: str) -> DatasetCard:
     """The shipped card of ``dataset_id``; ``ValueError`` naming the known ids otherwise."""
-    path = CARDS_DIR / f"{dataset_id}.json"
-    if not path.is_file():
-        raise ValueError(f"unknown dataset {dataset_id!r}; known datasets: {dataset_ids()}")
+    path = CARDS_DIR / f"{dataset_id}.json" if is_dataset_id(dataset_id) else None
+    if path is None or not path.is_file():
+        shown = _shown(dataset_id) if isinstance(dataset_id, str) else repr(dataset_id)
+        raise ValueError(f"unknown dataset {shown}; known datasets: {dataset_ids()}")
     return DatasetCard.from_json(path.read_text())
 
 

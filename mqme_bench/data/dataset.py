@@ -13,7 +13,10 @@ arrays (no pickles), one set per embodiment and split:
 Beside them, ``generation.json`` records the card's generating fields (``GENERATING_FIELDS``: what
 the bytes depend on). Frames are not stored: they are rendered on demand from the world states by
 the environment's own renderer, at any size. Every load checks each file's sha256 against the
-card's manifest and the recorded generating fields against the card's.
+card's manifest and the recorded generating fields against the card's, and parses the very bytes
+it hashed (each file is read once, a regular file of at most ``MAX_FILE_BYTES``), holding the
+dataset's swap lock shared meanwhile: a ``--force`` rebuild renames its result into place only
+between loads, so a load sees the old dataset or the new one, whole.
 """
 
 from __future__ import annotations
@@ -22,7 +25,6 @@ import hashlib
 import io
 import json
 import os
-import threading
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -31,7 +33,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from mqme_bench.data import frame_cache
 from mqme_bench.data.cards import SPLITS, DatasetCard, resolve_card
+from mqme_bench.data.files import atomic_write, read_regular, swap_lock
 from mqme_bench.envs.embodiments import get_embodiment
 from mqme_bench.envs.geometry import STATE_DIM
 from mqme_bench.envs.render import SceneStyle, get_renderer
@@ -39,6 +43,8 @@ from mqme_bench.envs.render import SceneStyle, get_renderer
 DATA_DIR_ENV = "MQME_DATA_DIR"
 FILES = ("states.npy", "actions.npy", "rewards.npy", "episodes.npy")
 GENERATION_FILE = "generation.json"
+MAX_FILE_BYTES = 2**30
+"""Largest data file read (the largest shipped one is about 15 MB)."""
 GENERATING_FIELDS = ("embodiments", "per_level", "noise_levels", "seed", "env_kwargs", "generator")
 """The card's fields the data's bytes depend on (not the renderer version: frames are not stored)."""
 EPISODE_DTYPE = np.dtype(
@@ -122,21 +128,21 @@ class Episode:
     def frames(self, size: int | tuple[int, int] = 112, cache_dir: Path | None = None) -> NDArray[np.uint8]:
         """All ``T + 1`` frames ``(T + 1, H, W, 3)`` uint8, rendered from the world states.
 
-        With ``cache_dir``, frames are kept there as ``<episode_id>.npy`` after the first render,
-        with ``<episode_id>.json`` beside it recording the file's sha256, shape and dtype. A cache
-        file that is missing, differs from its record, or does not hold ``(T + 1, H, W, 3)`` uint8
-        is a miss: rendered again and rewritten (each file atomically), never returned.
+        With ``cache_dir``, frames are kept there after the first render (``frame_cache``): a
+        cached file is returned only if this user's key vouches that it was rendered from exactly
+        these world states, scene, size and renderer; anything else is rendered again and rewritten.
         """
         style = SceneStyle(embodiment=self.embodiment)
         if cache_dir is None:
             return get_renderer(style, size).render_batch(self.states)
-        h, w = (size, size) if isinstance(size, int) else size
-        path = Path(cache_dir) / self.dataset_id / self.embodiment / self.split / f"{h}x{w}" / f"{self.episode_id}.npy"
-        cached = _read_cached_frames(path, (len(self.states), h, w, 3))
+        hw = (size, size) if isinstance(size, int) else tuple(size)
+        path = frame_cache.entry_path(cache_dir, self.dataset_id, self.embodiment, self.split, self.episode_id, hw)
+        key = frame_cache.content_key(self.states, style, hw)
+        cached = frame_cache.read(path, key, (len(self.states), *hw, 3))
         if cached is not None:
             return cached
         frames = get_renderer(style, size).render_batch(self.states)
-        _write_cached_frames(path, frames)
+        frame_cache.write(path, key, frames)
         return frames
 
 
@@ -184,50 +190,7 @@ class EpisodeSet(Sequence[Episode]):
 def _atomic_save(path: Path, array: np.ndarray) -> None:
     buffer = io.BytesIO()
     np.save(buffer, array, allow_pickle=False)
-    _atomic_write(path, buffer.getvalue())
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` beside ``path`` and rename it over: readers see the old file or the new one, never a part."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}.{threading.get_ident()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-def _frames_record(path: Path) -> Path:
-    return path.with_suffix(".json")
-
-
-def _read_cached_frames(path: Path, shape: tuple[int, ...]) -> NDArray[np.uint8] | None:
-    """The frames cached at ``path``, or ``None`` (a miss) unless the file's sha256 is the one its record
-    (``<name>.json``) states and both the record and the array give ``shape`` and uint8."""
-    try:
-        record = json.loads(_frames_record(path).read_text())
-        data = path.read_bytes()
-    except (OSError, ValueError):
-        return None
-    expected = {"sha256": hashlib.sha256(data).hexdigest(), "shape": list(shape), "dtype": "uint8"}
-    if not isinstance(record, dict) or any(record.get(k) != v for k, v in expected.items()):
-        return None
-    try:
-        frames = np.load(io.BytesIO(data), allow_pickle=False)
-    except (OSError, ValueError):
-        return None
-    return frames if frames.shape == shape and frames.dtype == np.uint8 else None
-
-
-def _write_cached_frames(path: Path, frames: NDArray[np.uint8]) -> None:
-    """Cache ``frames`` at ``path`` and their record (sha256 of the file, shape, dtype) beside it, each atomically."""
-    buffer = io.BytesIO()
-    np.save(buffer, frames, allow_pickle=False)
-    data = buffer.getvalue()
-    record = {"sha256": hashlib.sha256(data).hexdigest(), "shape": list(frames.shape), "dtype": str(frames.dtype)}
-    _atomic_write(path, data)
-    _atomic_write(_frames_record(path), (json.dumps(record) + "\n").encode())
+    atomic_write(path, buffer.getvalue())
 
 
 def write_split(folder: Path, episodes: Sequence[Episode]) -> None:
@@ -271,8 +234,9 @@ def verify(dataset: str | DatasetCard, root: Path | None = None) -> DatasetCard:
     """Check every file of a built dataset against its card's manifest, and its generating fields against the
     card's (``generation_problems``); ``DatasetError`` on any difference."""
     card = resolve_card(dataset)
-    folder = (root or data_root()) / card.id
-    _check(folder, card, [(e, s) for e in card.embodiments for s in SPLITS])
+    root = root or data_root()
+    with swap_lock(root, card.id, exclusive=False):
+        _check(root / card.id, card, [(e, s) for e in card.embodiments for s in SPLITS])
     return card
 
 
@@ -284,7 +248,7 @@ def generating_fields(card: DatasetCard) -> dict:
 
 def write_generation(folder: Path, card: DatasetCard) -> None:
     """Record the card's generating fields in ``<folder>/generation.json`` (atomically)."""
-    _atomic_write(folder / GENERATION_FILE, (json.dumps(generating_fields(card), indent=2) + "\n").encode())
+    atomic_write(folder / GENERATION_FILE, (json.dumps(generating_fields(card), indent=2) + "\n").encode())
 
 
 def generation_problems(folder: Path, card: DatasetCard, record_if_absent: bool) -> list[str]:
@@ -318,10 +282,17 @@ def generation_problems(folder: Path, card: DatasetCard, record_if_absent: bool)
     ]
 
 
-def find_problems(folder: Path, card: DatasetCard, parts: Sequence[tuple[str, str]], hashes: bool = True) -> list[str]:
+def find_problems(
+    folder: Path,
+    card: DatasetCard,
+    parts: Sequence[tuple[str, str]],
+    hashes: bool = True,
+    verified: dict[str, bytes] | None = None,
+) -> list[str]:
     """What is wrong with the ``parts`` (embodiment, split) of a built dataset, one line each: a part's folder or a
-    file missing, or (with ``hashes``) a file not matching the card's manifest; if the files are fine,
-    ``generation_problems``."""
+    file missing, not a regular file, too large, or (with ``hashes``) not matching the card's manifest; if the files
+    are fine, ``generation_problems``. With ``verified``, the bytes of each file that matched go there under its
+    relative path: the caller parses those, never the file a second time."""
     bad = []
     for emb, split in parts:
         if not (folder / emb / split).is_dir():
@@ -330,14 +301,28 @@ def find_problems(folder: Path, card: DatasetCard, parts: Sequence[tuple[str, st
         for name in FILES:
             rel = f"{emb}/{split}/{name}"
             path = folder / rel
-            if not path.is_file():
+            if not hashes:
+                bad += [] if path.is_file() else [f"{rel}: missing"]
+                continue
+            try:
+                data = read_regular(path, MAX_FILE_BYTES)
+            except FileNotFoundError:
                 bad.append(f"{rel}: missing")
-            elif hashes and (digest := sha256_file(path)) != card.manifest.get(rel):
+                continue
+            except (OSError, ValueError) as err:
+                bad.append(f"{rel}: unreadable ({err})")
+                continue
+            digest = hashlib.sha256(data).hexdigest()
+            if digest != card.manifest.get(rel):
                 bad.append(f"{rel}: sha256 {digest[:12]}... != manifest {card.manifest.get(rel, 'none')[:12]}...")
+            elif verified is not None:
+                verified[rel] = data
     return bad or generation_problems(folder, card, record_if_absent=hashes)
 
 
-def _check(folder: Path, card: DatasetCard, parts: Sequence[tuple[str, str]]) -> None:
+def _check(
+    folder: Path, card: DatasetCard, parts: Sequence[tuple[str, str]], verified: dict[str, bytes] | None = None
+) -> None:
     if not folder.is_dir():
         raise DatasetError(
             f"dataset {card.id} is not built at {folder}; run `mqme-bench dataset build {card.id}` "
@@ -345,7 +330,7 @@ def _check(folder: Path, card: DatasetCard, parts: Sequence[tuple[str, str]]) ->
         )
     if not card.manifest:
         raise DatasetError(f"card {card.id} has no manifest to check against")
-    bad = find_problems(folder, card, parts)
+    bad = find_problems(folder, card, parts, verified=verified)
     if bad:
         raise DatasetError(
             f"dataset {card.id} at {folder} does not match its card:\n  "
@@ -357,7 +342,7 @@ def _check(folder: Path, card: DatasetCard, parts: Sequence[tuple[str, str]]) ->
 def load(
     dataset: str | DatasetCard,
     split: str | None = "train",
-    embodiments: Sequence[str] | None = None,
+    embodiments: str | Sequence[str] | None = None,
     root: Path | None = None,
 ) -> EpisodeSet:
     """Load a built dataset, offline, after checking its files against the card's manifest.
@@ -365,31 +350,40 @@ def load(
     Args:
         dataset: a dataset id, e.g. ``"mqme-sweep-v0"``, or a card.
         split: ``"train"``, ``"test"`` or ``None`` for both.
-        embodiments: names to load, each at most once (default: all of the card's).
+        embodiments: names to load, each at most once, or one name (default ``None``: all of the card's;
+            an empty list is an error, not "all").
         root: data root (default ``data_root()``).
     """
     card = resolve_card(dataset)
     splits = SPLITS if split is None else (split,)
     if any(s not in SPLITS for s in splits):
         raise ValueError(f"unknown split {split!r}; choose one of {list(SPLITS)} or None")
-    embs = tuple(get_embodiment(e).name for e in (embodiments or card.embodiments))
+    if isinstance(embodiments, str):
+        embodiments = (embodiments,)
+    if embodiments is not None and len(embodiments) == 0:
+        raise ValueError(f"no embodiments asked for; name some of {list(card.embodiments)}, or pass None for all")
+    embs = tuple(get_embodiment(e).name for e in (card.embodiments if embodiments is None else embodiments))
     twice = sorted({e for e in embs if embs.count(e) > 1})
     if twice:
         raise ValueError(f"embodiments {twice} are asked for more than once; name each at most once")
     missing = [e for e in embs if e not in card.embodiments]
     if missing:
         raise ValueError(f"{card.id} has no embodiments {missing}; it has {list(card.embodiments)}")
-    folder = (root or data_root()) / card.id
+    root = root or data_root()
     parts = [(e, s) for e in embs for s in splits]
-    _check(folder, card, parts)
+    verified: dict[str, bytes] = {}
+    with swap_lock(root, card.id, exclusive=False):
+        _check(root / card.id, card, parts, verified)
     episodes: list[Episode] = []
     for emb, s in parts:
-        episodes.extend(_read_split(folder / emb / s, card.id, emb, s))
+        arrays = {name: verified.pop(f"{emb}/{s}/{name}") for name in FILES}
+        episodes.extend(_parse_split(arrays, card.id, emb, s))
     return EpisodeSet(episodes)
 
 
-def _read_split(folder: Path, dataset_id: str, embodiment: str, split: str) -> list[Episode]:
-    arrays = {name: np.load(folder / name, allow_pickle=False) for name in FILES}
+def _parse_split(files: dict[str, bytes], dataset_id: str, embodiment: str, split: str) -> list[Episode]:
+    """The episodes of one (embodiment, split) from the bytes of its ``FILES``."""
+    arrays = {name: np.load(io.BytesIO(data), allow_pickle=False) for name, data in files.items()}
     meta = arrays["episodes.npy"]
     episodes, s0, a0 = [], 0, 0
     for row in meta:
