@@ -12,10 +12,13 @@ from mqme_bench.envs.geometry import STATE_DIM, blocks_in_goal
 from mqme_bench.envs.render import RENDERER_VERSION, Renderer, SceneStyle, render_states
 
 __version__ = "0.1.0"
+PROJECT_URL = "https://github.com/mqme-bench/mqme-bench"
+"""The project's home: its code, issues and leaderboard."""
 
 __all__ = [
     "EMBODIMENTS",
     "ENV_IDS",
+    "PROJECT_URL",
     "RENDERER_VERSION",
     "STATE_DIM",
     "Embodiment",

@@ -232,3 +232,25 @@ def test_export_module_imports_neither_torch_nor_minari() -> None:
     code = "import sys, mqme_bench.data.export; print('torch' in sys.modules, 'minari' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["False", "False"]
+
+
+def test_minari_metadata_says_what_its_scores_are_over_and_where_the_code_is(minari: Any, minari_env: Path) -> None:
+    from mqme_bench.data.export import SCORE_NOTE
+
+    metadata = minari.load_dataset(minari_dataset_id(TINY_ID, "longstick", "train")).storage.metadata
+    assert metadata["num_episodes_average_score"] == 50  # the episodes ref_min/max_score are means over
+    assert metadata["code_permalink"] == mqme_bench.PROJECT_URL == "https://github.com/mqme-bench/mqme-bench"
+    assert metadata["description"].endswith(f"Embodiment longstick, split train. {SCORE_NOTE}")
+    assert "not the leaderboard's normalised score" in SCORE_NOTE
+
+
+def test_minari_export_keeps_the_cards_description_when_env_kwargs_are_given(
+    minari: Any, episodes: EpisodeSet, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from mqme_bench.data import get_card
+
+    export_minari(episodes[:1], "mqme-sweep-v0", tmp_path, env_kwargs={}, reference_episodes=2)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    metadata = minari.load_dataset("mqme-sweep/longstick/train-v0").storage.metadata
+    assert metadata["description"].startswith(get_card("mqme-sweep-v0").description + " Embodiment longstick")
+    assert metadata["num_episodes_average_score"] == 2

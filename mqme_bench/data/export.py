@@ -27,6 +27,11 @@ descriptions. Each Minari episode holds:
 and as per-episode metadata (``dataset.storage.get_episode_metadata``): ``seed`` (Minari's own field:
 the ``reset(seed=...)``), ``episode_id`` (ours, not Minari's index), ``mqme_dataset_id``, ``embodiment``,
 ``split``, ``final_blocks``, ``noise``, ``policy`` and ``rewards_sum/mean/std/min/max``.
+
+Dataset metadata: the card's description (plus the embodiment, the split and ``SCORE_NOTE``),
+``ref_min_score``/``ref_max_score`` (mean returns of the uniform-random policy and of the scripted
+expert) with ``num_episodes_average_score`` the number of episodes they are means over,
+``code_permalink`` the project's ``PROJECT_URL``, and the generating policies as ``algorithm_name``.
 """
 
 from __future__ import annotations
@@ -49,8 +54,8 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from mqme_bench import __version__
-from mqme_bench.data.cards import ID_PATTERN, SPLITS, get_card
+from mqme_bench import PROJECT_URL, __version__
+from mqme_bench.data.cards import SPLITS, get_card, is_dataset_id
 from mqme_bench.data.dataset import Episode
 from mqme_bench.envs.embodiments import get_embodiment
 from mqme_bench.envs.world import state_observation
@@ -60,6 +65,12 @@ XIRL_SPLITS = {"train": "train", "test": "valid"}
 REWARDS_FILE = "rewards.json"
 MINARI_INSTALL_HINT = 'pip install "mqme-bench[minari]"'
 _TMP_PREFIX = ".mqme-export-tmp-"
+SCORE_NOTE = (
+    "Minari's normalised score (minari.get_normalized_score) runs from the uniform-random policy (0) to the "
+    "scripted expert (1), over episode returns; it is not the leaderboard's normalised score, which runs from "
+    "the random policy (0) to ground-truth SAC (100), over the final eval_score."
+)
+"""What every exported dataset's description says about the two normalisations."""
 
 
 # ----------------------------------------------------------------------------------------------
@@ -156,8 +167,8 @@ def minari_dataset_id(dataset_id: str, embodiment: str, split: str) -> str:
     >>> minari_dataset_id("mqme-sweep-v0", "mediumstick", "train")
     'mqme-sweep/mediumstick/train-v0'
     """
-    if not ID_PATTERN.match(dataset_id):
-        raise ValueError(f"dataset id {dataset_id!r} must look like 'name-v0'")
+    if not is_dataset_id(dataset_id):
+        raise ValueError(f"dataset id {dataset_id[:60]!r} must look like 'name-v0'")
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}; choose one of {list(SPLITS)}")
     name, version = dataset_id.rsplit("-v", 1)
@@ -175,7 +186,7 @@ def export_minari(
     data_format: str = "hdf5",
     author: str | None = "mqme-bench",
     author_email: str | None = None,
-    code_permalink: str | None = None,
+    code_permalink: str | None = PROJECT_URL,
     description: str | None = None,
     reference_episodes: int = 50,
 ) -> Path:
@@ -199,11 +210,12 @@ def export_minari(
         data_format: Minari backend, ``"hdf5"`` (default; needs h5py) or ``"arrow"`` / ``"parquet"``
             (need pyarrow).
         author, author_email, code_permalink, description: Minari provenance metadata; the
-            description defaults to the card's (plus the embodiment and split).
+            description defaults to the card's, whatever ``env_kwargs`` is (followed by the
+            embodiment, the split and ``SCORE_NOTE``), ``code_permalink`` to ``PROJECT_URL``.
         reference_episodes: episodes of the uniform-random policy and of the scripted expert
             whose mean returns become ``ref_min_score`` and ``ref_max_score`` (so
             ``minari.get_normalized_score`` works), per embodiment
-            (``experts.reference_returns``).
+            (``experts.reference_returns``); recorded as ``num_episodes_average_score``.
 
     Returns:
         The Minari datasets root written into.
@@ -228,15 +240,13 @@ def export_minari(
         if len(ids) != 1:
             raise ValueError(f"episodes come from several datasets {ids}; pass dataset_id")
         dataset_id = ids[0]
+    try:
+        card = get_card(dataset_id)
+    except ValueError:
+        card = None
     if env_kwargs is None:
-        try:
-            card = get_card(dataset_id)
-        except ValueError:
-            card = None
         env_kwargs = dict(card.env_kwargs) if card is not None else {}
-        card_description = card.description if card is not None else None
-    else:
-        card_description = None
+    card_description = card.description if card is not None else None
     if env_kwargs.get("obs_type", "state") != "state":
         raise ValueError(f"env_kwargs obs_type={env_kwargs['obs_type']!r}: the exported observations are 'state'")
 
@@ -279,11 +289,12 @@ def export_minari(
                         author=author,
                         author_email=author_email,
                         code_permalink=code_permalink,
-                        description=f"{text} Embodiment {emb}, split {split}.",
+                        description=f"{text} Embodiment {emb}, split {split}. {SCORE_NOTE}",
                         data_format=data_format,
                         requirements=[f"mqme-bench>={__version__}"],
                         ref_min_score=references[emb][0],
                         ref_max_score=references[emb][1],
+                        num_episodes_average_score=reference_episodes,
                         jpeg_encoding=False,
                     )
                     ds.storage.update_episode_metadata([_episode_metadata(e) for e in group])
