@@ -630,6 +630,8 @@ def test_no_embodiments_is_an_error_and_a_bare_name_is_one_embodiment(tiny):
         load(card, embodiments=[], root=root)
     one = load(card, embodiments="gripper", root=root)
     assert one.embodiments == ("gripper",) and len(one) == len(load(card, embodiments=["gripper"], root=root))
+    both = load(card, split=None, root=root)
+    assert list(both.where(embodiments="gripper")) == list(both.where(embodiments=["gripper"])) != []
 
 
 def test_a_dataset_id_with_thousands_of_version_digits_is_a_clear_error_naming_it(tmp_path):

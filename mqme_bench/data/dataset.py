@@ -167,9 +167,9 @@ class EpisodeSet(Sequence[Episode]):
     def embodiments(self) -> tuple[str, ...]:
         return tuple(dict.fromkeys(e.embodiment for e in self._episodes))
 
-    def where(self, embodiments: Sequence[str] | None = None, split: str | None = None) -> EpisodeSet:
-        """The episodes of the given embodiments and/or split."""
-        keep = set(embodiments) if embodiments is not None else None
+    def where(self, embodiments: str | Sequence[str] | None = None, split: str | None = None) -> EpisodeSet:
+        """The episodes of the given embodiments (a name or names) and/or split."""
+        keep = {embodiments} if isinstance(embodiments, str) else None if embodiments is None else set(embodiments)
         return EpisodeSet(
             [
                 e

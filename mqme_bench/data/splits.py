@@ -32,7 +32,7 @@ def training_embodiments(held_out: str) -> tuple[str, ...]:
 def load_or_build(
     dataset: str,
     split: str | None = "train",
-    embodiments: Sequence[str] | None = None,
+    embodiments: str | Sequence[str] | None = None,
     root: Path | None = None,
     progress: bool = True,
 ) -> EpisodeSet:
