@@ -16,6 +16,7 @@ from tqdm import tqdm
 
 import mqme_bench
 from mqme_bench.envs.sweep import LAYOUTS
+from mqme_bench.results import current_umask
 
 POLICIES = ("expert", "random", "forward")
 
@@ -42,6 +43,7 @@ def render_rollout(args: argparse.Namespace) -> int:
     if out.suffix.lower() not in (".mp4", ".gif"):
         raise SystemExit(f"--out must end in .mp4 or .gif, got {out.name!r}")
     _check_output(out)
+    _check_video_writer(out)
     env = gym.make(args.env_id, render_size=args.size, layout=args.layout, view=args.view)
     policy = make_policy(args.policy, env.unwrapped.embodiment.name, args.seed)
     _, info = env.reset(seed=args.seed)
@@ -64,6 +66,7 @@ def render_rollout(args: argparse.Namespace) -> int:
             iio.imwrite(tmp, np.stack(frames), duration=1000 / fps, loop=0)
         else:
             iio.imwrite(tmp, np.stack(frames), fps=fps, codec="libx264", macro_block_size=1)
+        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes 0600; a video is shared like any output
         os.replace(tmp, out)
     finally:
         if os.path.exists(tmp):
@@ -73,6 +76,19 @@ def render_rollout(args: argparse.Namespace) -> int:
         f"{info['blocks_in_goal']}/3; video: {out}"
     )
     return 0
+
+
+def _check_video_writer(out: Path) -> None:
+    """Fail before any work if ``out`` is an .mp4 and no ffmpeg writer is installed (the ``video`` extra)."""
+    if out.suffix.lower() != ".mp4":
+        return
+    for module in ("imageio_ffmpeg", "av"):  # imageio writes .mp4 through either
+        try:
+            __import__(module)
+            return
+        except ImportError:
+            continue
+    raise SystemExit(f'--out {out.name}: an .mp4 needs ffmpeg: pip install "mqme-bench[video]" (or write a .gif)')
 
 
 def _check_output(out: Path) -> None:
@@ -188,7 +204,7 @@ def _reward_metrics(args: argparse.Namespace) -> int:
     from mqme_bench.rewards import load_reward
 
     reward = load_reward(args.path)
-    demos = test_demos(args.embodiment, dataset=args.dataset)
+    demos = test_demos(args.embodiment, dataset=args.dataset, progress=not args.no_progress)
     metrics, truth = reward_metrics(reward, demos), ground_truth_metrics(demos)
     if args.json:
         print(json.dumps({"artefact_sha256": reward.sha256, "dataset": args.dataset, **asdict(metrics)}, indent=2))
@@ -230,7 +246,7 @@ def _sweep(args: argparse.Namespace) -> int:
         on_filed=sweep.after_filing(args.submissions, rebuild=args.rebuild, commit=args.commit),
     )  # fmt: skip
     counts = {s: sum(o.status == s for o in outcomes) for s in ("done", "skipped", "failed")}
-    print(f"sweep of {len(cells)} runs: {counts['done']} ran, {counts['skipped']} already filed, "
+    print(f"sweep of {len(cells)} runs: {counts['done']} ran, {counts['skipped']} skipped (filed, or in use), "
           f"{counts['failed']} failed; submissions in {args.submissions}")  # fmt: skip
     for o in outcomes:
         if o.status == "failed":
@@ -250,17 +266,14 @@ def _leaderboard_validate(args: argparse.Namespace) -> int:
 
 
 def _leaderboard_schema(args: argparse.Namespace) -> int:
-    from mqme_bench.leaderboard.schema import schema_files
+    from mqme_bench.leaderboard.schema import schema_files, write_schemas
 
-    files = schema_files()
     if args.out is None:
-        for name, text in files.items():
+        for name, text in schema_files().items():
             print(f"// {name}\n{text}")
         return 0
-    args.out.mkdir(parents=True, exist_ok=True)
-    for name, text in files.items():
-        (args.out / name).write_text(text)
-        print(f"wrote {args.out / name}")
+    for path in write_schemas(args.out):
+        print(f"wrote {path}")
     return 0
 
 
@@ -268,8 +281,8 @@ def _leaderboard_submit(args: argparse.Namespace) -> int:
     from mqme_bench.leaderboard.submission import pack
 
     out = pack(args.folder, args.out)
-    print(f"{args.folder} is valid; packed as {out} ({out.stat().st_size / 1e6:.1f} MB): open a pull request "
-          f"that adds the folder under leaderboard/submissions/")  # fmt: skip
+    print(f"{args.folder.resolve()} is valid; packed as {out} ({out.stat().st_size / 1e6:.1f} MB): open a pull "
+          f"request that adds the folder under leaderboard/submissions/")  # fmt: skip
     return 0
 
 
@@ -288,8 +301,16 @@ def _leaderboard_build(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose ``--help`` shows every default; its subcommands' parsers are ``_Parser`` too."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mqme-bench", description=__doc__)
+    parser = _Parser(prog="mqme-bench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("envs", help="list the registered environments").set_defaults(func=list_envs)
     render = sub.add_parser("render", help="record one rollout to an .mp4 or .gif and print its return")
@@ -298,15 +319,15 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument(
         "--policy", choices=POLICIES, default="expert", help="scripted expert, random, or full speed ahead"
     )
-    render.add_argument("--seed", type=_non_negative, default=0)
+    render.add_argument("--seed", type=_non_negative, default=0, help="reset seed (the layout, a random policy)")
     render.add_argument("--size", type=int, default=384, help="frame size in pixels")
-    render.add_argument("--layout", choices=LAYOUTS, default="random")
-    render.add_argument("--view", choices=("allo", "ego"), default="allo")
+    render.add_argument("--layout", choices=LAYOUTS, default="random", help="block layout")
+    render.add_argument("--view", choices=("allo", "ego"), default="allo", help="allocentric or egocentric camera")
     render.set_defaults(func=render_rollout)
 
     experts = sub.add_parser("experts", help="success rates of the scripted experts on the default layouts")
-    experts.add_argument("--episodes", type=_positive, default=200)
-    experts.add_argument("--seed", type=_non_negative, default=0)
+    experts.add_argument("--episodes", type=_positive, default=200, help="episodes per embodiment")
+    experts.add_argument("--seed", type=_non_negative, default=0, help="seed of the first episode")
     experts.set_defaults(func=_experts)
 
     dataset = sub.add_parser("dataset", help="build, verify, describe or export a versioned dataset")
@@ -331,7 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("dataset_id")
     x.add_argument("--format", choices=("minari", "xirl"), required=True)
     x.add_argument("--out", type=Path, required=True, help="output folder (Minari: the datasets root)")
-    x.add_argument("--split", choices=("train", "test", "both"), default="both")
+    x.add_argument("--split", choices=("train", "test", "both"), default="both", help="which split to export")
     x.add_argument("--embodiments", nargs="+", default=None, help="default: all")
     x.add_argument("--size", type=int, default=112, help="frame size for --format xirl")
     x.add_argument("--overwrite", action="store_true")
@@ -339,9 +360,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     rm = sub.add_parser("reward-metrics", help="score a reward artefact (.onnx) on the held-out test demos")
     rm.add_argument("path", type=Path, help="a reward artefact, e.g. runs/xrlhf__mediumstick__quick__seed0/reward.onnx")
-    rm.add_argument("--embodiment", choices=tuple(mqme_bench.EMBODIMENTS), default="mediumstick")
+    rm.add_argument("--embodiment", choices=tuple(mqme_bench.EMBODIMENTS), default="mediumstick",
+                    help="the held-out embodiment whose test demos score the reward")  # fmt: skip
     rm.add_argument("--dataset", default="mqme-sweep-v0", help="whose test split to score on")
     rm.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    rm.add_argument("--no-progress", action="store_true", help="no progress bar while the demos load")
     rm.set_defaults(func=_reward_metrics)
 
     from mqme_bench.leaderboard.submission import SUBMISSIONS_DIR
@@ -354,8 +377,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sw.add_argument("--seeds", default="0-4", help="e.g. 0-4, 0,3 or 0-2,7")
     sw.add_argument("--holdout", default="mediumstick", help="held-out embodiment(s), comma-separated, or all")
-    sw.add_argument("--config", choices=("quick", "paper"), default="quick")
-    sw.add_argument("--backend", choices=("local", "ray"), default="local")
+    sw.add_argument("--config", choices=("quick", "paper"), default="quick", help="protocol config")
+    sw.add_argument("--backend", choices=("local", "ray"), default="local", help="worker processes here, or Ray")
     sw.add_argument("--address", default=None, help="Ray cluster address (--backend ray; default: a local Ray)")
     sw.add_argument("--jobs", type=int, default=None, help="runs at once on the local backend (default: one per core)")
     sw.add_argument("--submissions", type=Path, default=SUBMISSIONS_DIR, help="where finished runs are filed")
@@ -394,8 +417,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="the archive (default: beside the folder)")
     p.set_defaults(func=_leaderboard_submit)
     b = lb.add_parser("build", help="write leaderboard/README.md, index.html, scores.csv and plots/")
-    b.add_argument("--submissions", type=Path, default=SUBMISSIONS_DIR)
-    b.add_argument("--out", type=Path, default=Path("leaderboard"))
+    b.add_argument("--submissions", type=Path, default=SUBMISSIONS_DIR, help="the submission folders")
+    b.add_argument("--out", type=Path, default=Path("leaderboard"), help="where the leaderboard files go")
     b.add_argument("--rescore", action="store_true", help="also recompute every artefact's reward metrics")
     b.add_argument("--check", action="store_true", help="exit 1 if the files on disk differ from what build makes")
     b.set_defaults(func=_leaderboard_build)

@@ -20,12 +20,12 @@ Schema, version 2 (all keys required, no others):
 | ``status`` | ``"running"`` / ``"finished"`` | a running file is rewritten at each checkpoint |
 | ``method`` | str | e.g. ``"gt_sac"``, ``"xirl"``, ``"random"`` |
 | ``stage`` | ``"reward"`` / ``"rl"`` | reward learning only, or SAC on the held-out embodiment |
-| ``config`` | object | the protocol config: ``name`` plus every field (numbers, strings, bools, lists) |
+| ``config`` | object | the protocol config: ``name`` plus every field (numbers, strings, bools, lists; below) |
 | ``embodiment`` | str | the held-out embodiment |
 | ``seed`` | int | the run's seed |
 | ``reward`` | object | ``RewardInfo``: ``kind``, ``frame_size``, ``artefact_sha256``, learning cost (below) |
 | ``datasets`` | list | per dataset used: ``id``, ``version``, ``role`` (one of ``DATASET_ROLES``, below) |
-| ``labels`` | list | per kind of label consumed: ``type``, ``count``, ``params`` |
+| ``labels`` | list | per kind of label consumed: ``type`` (a name), ``count``, ``params`` |
 | ``method_file`` | object or null | the file that produced the result: ``path``, ``sha256``, ``git_clean`` (below) |
 | ``method_args`` | object | the method's own arguments (its ``Args`` beyond the shared run and protocol fields) |
 | ``package_version`` | str | ``mqme_bench.__version__`` |
@@ -51,18 +51,24 @@ checkout when the file lies inside it; ``git_clean`` says it is tracked and unmo
 A learned reward cannot go without provenance: its results name a ``"train"`` dataset, the
 labels it consumed (at least one kind) and a ``"test_demos"`` dataset with ``reward_metrics``.
 
+``config``'s counts (``CONFIG_COUNTS``: ``total_steps``, ``eval_every``, ``eval_episodes``, ...),
+where present, are ints of at most ``MAX_CONFIG_COUNT``, and ``total_steps`` asks for at most
+``MAX_EVALUATIONS`` evaluations after step 0. Every string is valid Unicode (no lone surrogate).
+
 ``eval_score`` is the mean over evaluation episodes of the final fraction of blocks in the goal
 (X-MAGICAL's ``eval_score``, in [0, 1]); ``eval_return`` the mean ground-truth return.
 """
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import math
 import os
 import platform
 import re
+import stat
 import subprocess
 import tempfile
 from collections.abc import Mapping, Sequence
@@ -79,6 +85,15 @@ from mqme_bench.envs.embodiments import EMBODIMENTS
 from mqme_bench.metrics import RewardMetrics
 
 SCHEMA_VERSION: Final = 2
+CONFIG_COUNTS: Final = {
+    "total_steps": 1, "learning_starts": 0, "buffer_size": 1, "batch_size": 1, "target_update_interval": 1,
+    "frame_stack": 1, "n_envs": 1, "gradient_steps": 1, "eval_every": 1, "eval_episodes": 1, "checkpoint_every": 1,
+}  # fmt: skip
+"""The protocol config's integer fields and their least values: where a config has one, it is an int up to
+``MAX_CONFIG_COUNT`` (a results file is data; ``range``, plots and tables are built from these)."""
+MAX_CONFIG_COUNT: Final = 10**9
+MAX_EVALUATIONS: Final = 10_000
+"""Most evaluations after step 0 a config may ask for (``total_steps // eval_every``; the paper config has 100)."""
 READABLE_VERSIONS: Final = (1, 2)
 STATUSES: Final = ("running", "finished")
 STAGES: Final = ("reward", "rl")
@@ -391,6 +406,18 @@ def _check_metrics(c: _Checker, metrics: Any) -> None:
             c.check(_is_int(v) and v >= 0, path, "an int >= 0", v)
 
 
+def _check_config_counts(c: _Checker, config: Mapping[str, Any]) -> None:
+    """The config's counts (``CONFIG_COUNTS``) where present, and at most ``MAX_EVALUATIONS`` evaluations."""
+    for key, lo in CONFIG_COUNTS.items():
+        if key in config:
+            v, want = config[key], f"an int in [{lo}, {MAX_CONFIG_COUNT:,}]"
+            c.check(_is_int(v) and lo <= v <= MAX_CONFIG_COUNT, f"config.{key}", want, v)
+    total, every = config.get("total_steps"), config.get("eval_every")
+    if _is_int(total) and _is_int(every) and 1 <= every <= total and total // every > MAX_EVALUATIONS:
+        c.fail("config.eval_every", f"{total:,} total_steps evaluated every {every:,} steps is {total // every + 1:,} "
+                                    f"evaluations; a result holds at most {MAX_EVALUATIONS + 1:,}")  # fmt: skip
+
+
 def _check_reward(c: _Checker, reward: Any) -> None:
     if not c.keys(reward, "reward", REWARD_KEYS):
         return
@@ -428,7 +455,8 @@ def _check_labels(c: _Checker, labels: Any) -> None:
         return
     for k, lb in enumerate(labels):
         if c.keys(lb, f"labels[{k}]", ("type", "count", "params")):
-            c.check(isinstance(lb["type"], str) and lb["type"] != "", f"labels[{k}].type", "a string", lb["type"])
+            ok = isinstance(lb["type"], str) and bool(NAME_PATTERN.match(lb["type"]))
+            c.check(ok, f"labels[{k}].type", "a name like 'preferences' (letters, digits, _ . + -)", lb["type"])
             c.check(_is_int(lb["count"]) and lb["count"] >= 0, f"labels[{k}].count", "an int >= 0", lb["count"])
             c.check(isinstance(lb["params"], Mapping), f"labels[{k}].params", "an object", lb["params"])
             c.check(_is_json_data(lb["params"]), f"labels[{k}].params", "strict JSON data", lb["params"])
@@ -492,6 +520,7 @@ def validate(data: Any, source: str = "result") -> None:
         c.check(isinstance(name, str) and bool(NAME_PATTERN.match(name)), "config.name", "a name like 'quick'", name)
         for k, v in config.items():
             c.check(_is_json_data(v) and not isinstance(v, Mapping), f"config.{k}", "a JSON scalar or list", v)
+        _check_config_counts(c, config)
     emb = get("embodiment")
     c.check(isinstance(emb, str) and emb in EMBODIMENTS, "embodiment", f"one of {sorted(EMBODIMENTS)}", emb)
     seed = get("seed")
@@ -573,36 +602,62 @@ def _depth(text: str) -> int:
     return deepest
 
 
-def parse_json(path: Path, max_bytes: int = MAX_RESULT_BYTES) -> Any:
-    """A JSON file as data: a regular file under ``max_bytes``, strict JSON, no duplicate keys, bounded depth.
+def read_bytes(path: str | os.PathLike, max_bytes: int = MAX_RESULT_BYTES, *, follow: bool = True) -> bytes:
+    """The bytes of a regular file of at most ``max_bytes``; ``ResultsError`` for anything else.
 
-    ``ResultsError`` naming the path and the problem otherwise (never blocks on a FIFO or reads
-    a device: only regular files are opened).
+    The file is opened before it is checked (``fstat``), so what is checked is what is read; a
+    FIFO or a device is refused without blocking; ``follow=False`` refuses a symbolic link too.
+    An I/O error is raised as the ``OSError`` it is.
     """
     try:
-        info = path.stat()
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | (0 if follow else os.O_NOFOLLOW))
     except OSError as err:
-        raise ResultsError(f"{path}: cannot be read ({err.strerror})") from err
-    import stat
-
-    if not stat.S_ISREG(info.st_mode):
-        raise ResultsError(f"{path}: not a regular file")
-    if info.st_size > max_bytes:
-        raise ResultsError(f"{path}: {info.st_size} bytes is more than a results file may hold ({max_bytes})")
-    try:
-        with open(path, "rb") as f:
-            raw = f.read(max_bytes + 1)
-        text = raw.decode("utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise ResultsError(f"{path}: cannot be read as UTF-8 text ({err})") from err
+        if err.errno == errno.ELOOP and not follow:
+            raise ResultsError(f"{path}: is a symbolic link") from None
+        raise
+    with os.fdopen(fd, "rb") as f:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise ResultsError(f"{path}: not a regular file")
+        if info.st_size > max_bytes:
+            raise ResultsError(f"{path}: {info.st_size:,} bytes is more than such a file may hold ({max_bytes:,})")
+        raw = f.read(max_bytes + 1)
     if len(raw) > max_bytes:
-        raise ResultsError(f"{path}: more than {max_bytes} bytes")
-    if _depth(text) > MAX_DEPTH:
-        raise ResultsError(f"{path}: nested deeper than {MAX_DEPTH} levels")
+        raise ResultsError(f"{path}: more than {max_bytes:,} bytes")
+    return raw
+
+
+def loads(raw: bytes, source: str | os.PathLike) -> Any:
+    """``raw`` as JSON data: UTF-8, strict JSON, no duplicate keys, bounded depth, every string valid Unicode.
+
+    ``ResultsError`` naming ``source`` otherwise. A lone surrogate (``"\\ud800"``) is valid JSON
+    but no text: refused here, so that no later write of the string can fail.
+    """
     try:
-        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique_keys)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ResultsError(f"{source}: cannot be read as UTF-8 text ({err})") from err
+    if _depth(text) > MAX_DEPTH:
+        raise ResultsError(f"{source}: nested deeper than {MAX_DEPTH} levels")
+    try:
+        data = json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique_keys)
     except ValueError as err:
-        raise ResultsError(f"{path} is not valid JSON: {err}") from err
+        raise ResultsError(f"{source} is not valid JSON: {err}") from err
+    try:
+        json.dumps(data, ensure_ascii=False).encode("utf-8")
+    except UnicodeEncodeError as err:
+        bad = err.object[err.start : err.end]
+        raise ResultsError(f"{source}: holds a string that is not valid Unicode ({bad!r}: {err.reason})") from None
+    return data
+
+
+def parse_json(path: Path, max_bytes: int = MAX_RESULT_BYTES) -> Any:
+    """A JSON file as data: ``read_bytes`` then ``loads``; ``ResultsError`` naming the path (I/O errors too)."""
+    try:
+        raw = read_bytes(path, max_bytes)
+    except OSError as err:
+        raise ResultsError(f"{path}: cannot be read ({err.strerror or err})") from err
+    return loads(raw, path)
 
 
 def read_result(path: str | os.PathLike) -> Result:
@@ -659,7 +714,9 @@ def check_writable(path: str | os.PathLike) -> None:
     if not path.exists():
         return
     try:
-        status = read_result(path).status
+        status = Result.from_dict(loads(read_bytes(path), path), str(path)).status
+    except OSError as err:  # EIO, EACCES: the disk's problem, not the file's; nothing is to be overwritten
+        raise OSError(err.errno, f"cannot read {path} ({err.strerror or err}); nothing was changed") from err
     except ResultsError as err:
         raise FileExistsError(f"{path} exists and is not a valid result; remove it or pass overwrite=True") from err
     if status == "finished":
@@ -706,8 +763,8 @@ def git_state(root: str | os.PathLike | None = None) -> tuple[str | None, bool |
     """(commit, dirty) of the mqme-bench source this package runs from; (None, None) if unknown.
 
     From a checkout (default: ``package_checkout()``): its HEAD, and dirty if it has uncommitted
-    changes or untracked files that are not ignored. From an install out of a git URL: the
-    commit pip recorded (``installed_commit``), not dirty. A release install records None: its
+    changes or untracked files that are not ignored (other than ``ATOMIC_TEMP``'s). From an install
+    out of a git URL: the commit pip recorded (``installed_commit``), not dirty. A release install records None: its
     ``package_version`` names it.
     """
     folder = Path(root) if root is not None else package_checkout()
@@ -719,7 +776,16 @@ def git_state(root: str | os.PathLike | None = None) -> tuple[str | None, bool |
         status = _git(folder, "status", "--porcelain", "--untracked-files=normal")
     except (OSError, subprocess.SubprocessError):
         return None, None
-    return commit, bool(status.strip())
+    changes = [line for line in status.splitlines() if line.strip() and not ATOMIC_TEMP.fullmatch(line)]
+    return commit, bool(changes)
+
+
+ATOMIC_TEMP: Final = re.compile(r'\?\? "?(?:.*/)?\.[^/]+\.[A-Za-z0-9_]{8}\.tmp"?')
+"""``git status --porcelain`` of an untracked temporary file ``write_atomic`` left when killed mid-write.
+
+Such a file is no part of the source (a leaderboard build removes those in its folders, a run those
+in its run folder), so it does not make a checkout dirty.
+"""
 
 
 def method_file_info(path: str | os.PathLike) -> MethodFile:

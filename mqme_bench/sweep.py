@@ -9,6 +9,11 @@ process with one torch thread, in the method's default run folder
   where the files on disk stop);
 * a killed cell resumes from its run folder's checkpoints when the sweep runs again;
 * a failed cell is retried once (resuming), then reported with the end of its stderr;
+* a cell is run by one process at a time: the sweep locks the cell's run folder itself, so a
+  cell that another sweep (or a method file started by hand) is running is skipped and left to
+  it, never run twice or reported failed;
+* the method processes die with the sweep (Linux: ``PR_SET_PDEATHSIG``), also when the sweep
+  alone is killed, so a rerun never finds its cells in use by an orphan;
 * a cell whose submission already holds seeds made by another version of its method file is
   refused before anything runs (the seeds of one submission share one file, by sha256).
 
@@ -30,26 +35,30 @@ submissions.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import os
 import re
-import shutil
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Final, Literal
 
 from mqme_bench.envs.embodiments import EMBODIMENTS
 from mqme_bench.leaderboard import submission
-from mqme_bench.results import ResultsError, read_result
+from mqme_bench.leaderboard.manifest import read_manifest
+from mqme_bench.results import ResultsError, read_bytes, read_result, write_atomic
 
 Backend = Literal["local", "ray"]
 RUNS_DIR: Final = Path("runs")
 ALGORITHMS_DIR: Final = Path("algorithms")
+MAX_SEED: Final = 1000
+"""Seeds are below this: the method files' bound (``protocol.MAX_SEED``; a test keeps them equal)."""
 
 
 @dataclass(frozen=True)
@@ -97,17 +106,22 @@ def method_spec(name: str) -> MethodSpec:
 
 
 def parse_seeds(text: str) -> list[int]:
-    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,3"`` -> [0, 3]; ``"0-2,7"`` -> [0, 1, 2, 7] (``ValueError`` otherwise)."""
+    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,3"`` -> [0, 3]; ``"0-2,7"`` -> [0, 1, 2, 7] (``ValueError`` otherwise).
+
+    Seeds lie in ``[0, MAX_SEED)``, as the method files accept them.
+    """
     out: list[int] = []
     try:
         for part in text.split(","):
             lo, dash, hi = part.strip().partition("-")
             first, last = int(lo), int(hi) if dash else int(lo)
-            if first < 0 or last < first:
+            if first < 0 or last < first or last >= MAX_SEED:
                 raise ValueError
             out += range(first, last + 1)
     except ValueError:
-        raise ValueError(f"--seeds {text!r}: give seeds as 0-4, 0,3 or 0-2,7 (non-negative, increasing)") from None
+        raise ValueError(
+            f"--seeds {text!r}: give seeds as 0-4, 0,3 or 0-2,7 (increasing, in 0-{MAX_SEED - 1})"
+        ) from None
     if len(set(out)) != len(out):
         raise ValueError(f"--seeds {text!r} names a seed twice")
     return out
@@ -215,30 +229,91 @@ def run_cell(cell: Cell, repo: str, runs: str, retries: int = 1) -> Outcome:
     """Run ``cell`` in ``repo`` (its method file, run folder ``runs/<cell.name>``); retry a failure ``retries`` times.
 
     Runs in a worker (a local thread or a Ray task): everything it needs is in its arguments,
-    and what it produces comes back in the ``Outcome`` (the finished files' bytes).
+    and what it produces comes back in the ``Outcome`` (the finished files' bytes). The cell's
+    run folder is held (``cell_lock``) from the first look at it to the last file read; a cell
+    another process holds is ``"skipped"``, its note naming the holder.
     """
     started = time.perf_counter()
     out = Path(runs) / cell.name
     argv = [sys.executable, *cell.command()[1:], "--out-dir", str(out), "--no-progress", "--torch-threads", "1"]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
     note = ""
-    for attempt in range(1 + retries):
-        if _finished(out / submission.RESULT_FILE):
-            break
-        done = subprocess.run(argv, cwd=repo, env=env, capture_output=True, text=True)
-        if done.returncode == 0:
-            break
-        note = f"attempt {attempt + 1} failed (exit {done.returncode}): {done.stderr.strip()[-1500:]}"
-    if not _finished(out / submission.RESULT_FILE):
-        return Outcome(cell, "failed", note=note or "no finished result", seconds=time.perf_counter() - started)
-    missing = [name for name in cell.files() if not (out / name).is_file()]
-    if missing:  # a method file of one's own that learns no reward
-        note = f"finished without {', '.join(missing)} in {out}: a method of your own learns a reward"
-        note += " (see docs/adding-a-method.md)"
-        return Outcome(cell, "failed", note=note, seconds=time.perf_counter() - started)
-    files = {name: (out / name).read_bytes() for name in cell.files()}
+    with cell_lock(out) as holder:
+        if holder is not None:
+            note = f"in use by {holder}: left to it (rerun the sweep to file it once it has finished)"
+            return Outcome(cell, "skipped", note=note, seconds=time.perf_counter() - started)
+        for attempt in range(1 + retries):
+            if _finished(out / submission.RESULT_FILE):
+                break
+            done = subprocess.run(_dying_with_this_process(argv), cwd=repo, env=env, capture_output=True, text=True)
+            if done.returncode == 0:
+                break
+            note = f"attempt {attempt + 1} failed (exit {done.returncode}): {done.stderr.strip()[-1500:]}"
+        if not _finished(out / submission.RESULT_FILE):
+            return Outcome(cell, "failed", note=note or "no finished result", seconds=time.perf_counter() - started)
+        missing = [name for name in cell.files() if not (out / name).is_file()]
+        if missing:  # a method file of one's own that learns no reward
+            note = f"finished without {', '.join(missing)} in {out}: a method of your own learns a reward"
+            note += " (see docs/adding-a-method.md)"
+            return Outcome(cell, "failed", note=note, seconds=time.perf_counter() - started)
+        files = {name: (out / name).read_bytes() for name in cell.files()}
     retried = " (after a retry)" if note else ""
     return Outcome(cell, "done", files, note=f"finished{retried}", seconds=time.perf_counter() - started)
+
+
+@contextlib.contextmanager
+def cell_lock(out: Path) -> Iterator[str | None]:
+    """Hold the run folder ``out`` (made if absent) for one sweep's cell; yield None, or who holds it instead.
+
+    Two locks say a cell is in use. The sweep's own, an exclusive ``flock`` on the run folder
+    itself, is taken here and held until the cell's files are read (no method file takes it,
+    so a method file of one's own that takes no lock of its own is covered too). The run's,
+    ``<out>/.lock``, is taken by the method process itself while it runs; it is only probed
+    here, and ``"process N"`` (what it records) is yielded while another process holds it.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    fd = os.open(out, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            holder = _run_lock_holder(out / ".lock")
+        except BlockingIOError:
+            holder = "another sweep"
+        yield holder
+    finally:
+        os.close(fd)  # releases the flock
+
+
+def _run_lock_holder(path: Path) -> str | None:
+    """Who holds a run folder's ``.lock`` (what it records, e.g. ``"process 123"``), or None if no process does."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError:  # absent (never run), or a link (the method's own lock refuses it)
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return os.read(fd, 200).decode(errors="replace").strip() or "another process"
+    finally:
+        os.close(fd)
+    return None
+
+
+_DIE_WITH_PARENT: Final = """\
+import ctypes, os, signal, sys
+ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+if os.getppid() != int(sys.argv[1]):  # the sweep died before the line above
+    sys.exit(1)
+os.execv(sys.argv[2], sys.argv[2:])
+"""
+"""Run before a method file on Linux: the kernel kills it when the thread of the sweep that started it ends."""
+
+
+def _dying_with_this_process(argv: list[str]) -> list[str]:
+    """``argv`` run so that it dies with this process, even when this process is killed (Linux; else ``argv``)."""
+    if not sys.platform.startswith("linux"):
+        return argv
+    return [sys.executable, "-c", _DIE_WITH_PARENT, str(os.getpid()), *argv]
 
 
 def _local(cells: Sequence[Cell], repo: Path, runs: Path, jobs: int) -> Iterable[Outcome]:
@@ -304,23 +379,28 @@ def sweep(
     check_method_files(todo, root, repo)
     if reuse_rewards is not None:
         for cell in todo:
-            _seed_reward(cell, Path(reuse_rewards), runs / cell.name)
+            seed_reward(cell, Path(reuse_rewards), runs / cell.name)
     jobs = jobs or os.cpu_count() or 1
     bar = tqdm(total=len(cells), initial=len(outcomes), desc="sweep", unit="run", disable=not progress)
     bar.set_postfix(failed=0)
     ran = _ray(todo, repo, runs, address) if backend == "ray" else _local(todo, repo, runs, jobs)
     failed = 0
     for outcome in ran:
+        cell = outcome.cell
+        if outcome.status == "done" and submission.seed_finished(root, cell.method, cell.embodiment, cell.label,
+                                                                 cell.seed):  # fmt: skip
+            outcome = replace(outcome, status="skipped", note="filed meanwhile by another sweep")
         outcomes.append(outcome)
         if outcome.status == "done":
-            cell = outcome.cell
             paths = submission.file_seed(root, cell.method, cell.embodiment, cell.label, cell.seed, outcome.files,
                                          command=cell.command(seed="{seed}"), repo=repo)  # fmt: skip
             if on_filed is not None:
                 on_filed(cell, paths)
+        elif outcome.status == "skipped":
+            bar.write(f"{cell.name}: skipped: {outcome.note}")
         else:
             failed += 1
-            bar.write(f"{outcome.cell.name}: FAILED: {outcome.note}")
+            bar.write(f"{cell.name}: FAILED: {outcome.note}")
         bar.update()
         bar.set_postfix(failed=failed, last=f"{outcome.cell.name} {outcome.seconds / 60:.1f} min")
     bar.close()
@@ -338,7 +418,7 @@ def check_method_files(cells: Sequence[Cell], submissions: Path, repo: Path) -> 
         path = submissions / submission.folder_name(method, embodiment, label) / submission.MANIFEST_FILE
         if not path.is_file():
             continue
-        made_with = submission.read_manifest(path).method_file
+        made_with = read_manifest(path).method_file
         file = (ALGORITHMS_DIR / method_spec(method).file).as_posix()
         here = hashlib.sha256((repo / file).read_bytes()).hexdigest()
         if (made_with["path"], made_with["sha256"]) != (file, here):
@@ -364,15 +444,24 @@ def _commit_with(repo: Path, path: str, sha256: str) -> str | None:
     return None
 
 
-def _seed_reward(cell: Cell, source: Path, out: Path) -> None:
-    if method_spec(cell.method).reward != "learned" or (out / "reward.json").exists():
+def seed_reward(cell: Cell, source: Path, out: Path) -> None:
+    """Copy the cell's reward from the reward grid ``source`` into its run folder ``out``, unless it has one.
+
+    The files are read without following links (``ValueError`` naming a link) and written
+    atomically, so a link in ``out`` is replaced, never written through.
+    """
+    if method_spec(cell.method).reward != "learned" or os.path.lexists(out / "reward.json"):
         return
     cell_dir = source / cell.method / cell.embodiment / cell.label / f"seed{cell.seed}"
     names = ("reward.json", submission.ARTEFACT_FILE)
-    if all((cell_dir / n).is_file() for n in names):
-        out.mkdir(parents=True, exist_ok=True)
-        for n in names:
-            shutil.copyfile(cell_dir / n, out / n)
+    if not all(os.path.lexists(cell_dir / n) for n in names):
+        return
+    try:
+        data = {n: read_bytes(cell_dir / n, submission.MAX_ARTEFACT_BYTES, follow=False) for n in names}
+    except ResultsError as err:
+        raise ValueError(f"--reuse-rewards: {err}") from None
+    for name, raw in data.items():
+        write_atomic(out / name, raw)
 
 
 def after_filing(

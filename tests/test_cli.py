@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -92,3 +93,40 @@ def test_an_unwritable_output_fails_before_the_rollout(tmp_path):
         main(["render", "MQME-Sweep-LongStick-v0", "--out", str(folder)])
     with pytest.raises(SystemExit, match="cannot be written"):
         main(["render", "MQME-Sweep-LongStick-v0", "--out", str(tmp_path / ("x" * 300 + ".gif"))])
+
+
+def test_python_dash_m_runs_the_command_line_and_every_help_shows_its_defaults():
+    top = subprocess.run([sys.executable, "-m", "mqme_bench", "--help"], capture_output=True, text=True)
+    assert top.returncode == 0 and "usage: mqme-bench" in top.stdout
+    sweep = subprocess.run([sys.executable, "-m", "mqme_bench", "sweep", "--help"], capture_output=True, text=True)
+    assert "(default: 0-4)" in sweep.stdout and "(default: quick)" in sweep.stdout
+    render = _cli("render", "--help")
+    assert "(default: rollout.gif)" in render.stdout and "(default: 0)" in render.stdout
+
+
+def test_reward_metrics_takes_no_progress_like_every_other_command():
+    from mqme_bench.cli import build_parser
+
+    args = build_parser().parse_args(["reward-metrics", "reward.onnx", "--no-progress"])
+    assert args.no_progress is True
+
+
+def test_an_mp4_without_the_video_extra_is_a_one_line_error_before_the_rollout(tmp_path, monkeypatch):
+    from mqme_bench.cli import main
+
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # makes `import imageio_ffmpeg` raise ImportError
+    monkeypatch.setitem(sys.modules, "av", None)
+    with pytest.raises(SystemExit, match=r'pip install "mqme-bench\[video\]"'):
+        main(["render", "MQME-Sweep-LongStick-v0", "--out", str(tmp_path / "r.mp4")])
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_rollout_video_is_written_with_the_umasks_permissions(tmp_path):
+    from mqme_bench.cli import main
+
+    old = os.umask(0o027)
+    try:
+        main(["render", "MQME-Sweep-LongStick-v0", "--out", str(tmp_path / "r.gif"), "--size", "32"])
+    finally:
+        os.umask(old)
+    assert (tmp_path / "r.gif").stat().st_mode & 0o777 == 0o640

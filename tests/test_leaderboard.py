@@ -6,6 +6,7 @@ import itertools
 import json
 import os
 import pickle
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -14,7 +15,8 @@ import numpy as np
 import pytest
 from conftest import edit, set_scores
 
-from mqme_bench.leaderboard import build, stats
+from mqme_bench import sweep
+from mqme_bench.leaderboard import build, plots, stats
 from mqme_bench.leaderboard.schema import schema_files
 from mqme_bench.leaderboard.submission import SubmissionError, discover, pack, validate
 from mqme_bench.metrics import normalized_score
@@ -204,7 +206,7 @@ def test_the_build_is_deterministic_and_normalises_against_its_own_reference_row
     csv_rows = (tmp_path / "a" / "scores.csv").read_text().splitlines()
     assert len(csv_rows) == 1 + 15
     assert {p.name for p in (tmp_path / "a" / "plots").iterdir()} == {
-        f"quick-custom__{HELD_OUT}__{k}.png" for k in build.PLOT_KINDS
+        f"quick-custom__{HELD_OUT}__{k}.png" for k in plots.PLOT_KINDS
     }
 
 
@@ -257,12 +259,23 @@ def test_a_single_seed_so_far_is_shown_without_a_standard_error(tiny_board, tmp_
     assert "one seed: no standard error yet" in (tmp_path / "out" / "index.html").read_text()
 
 
-def test_a_method_keeps_its_colour_in_every_group_as_rows_and_methods_are_added():
-    references = build.method_colors(["gt_sac", "random"])  # a held-out embodiment with only its reference rows
-    full = build.method_colors(["gt_sac", "random", "xirl", "my_method", "goal_classifier", "zzz_method"])
-    assert references["gt_sac"] == full["gt_sac"] and full["random"] == (0.5, 0.5, 0.5, 1.0)
-    assert build.method_colors(["xirl", "goal_classifier"]).items() <= full.items()
-    assert len(set(full.values())) == len(full)  # distinct within a plot
+def test_a_method_keeps_its_style_in_every_group_as_rows_and_methods_are_added():
+    references = plots.method_styles(["gt_sac", "random"])  # a held-out embodiment with only its reference rows
+    full = plots.method_styles(["gt_sac", "random", "xirl", "my_method", "goal_classifier", "zzz_method"])
+    assert references["gt_sac"] == full["gt_sac"] and full["random"].color == plots.RANDOM_GREY
+    assert plots.method_styles(["xirl", "goal_classifier"]).items() <= full.items()
+    assert len({(s.color, s.linestyle) for s in full.values()}) == len(full)  # distinct within a plot
+
+
+def test_every_shipped_method_has_a_colour_blind_safe_colour_and_its_own_line_and_marker():
+    styles = plots.method_styles(sweep.METHODS)
+    drawn = [styles[m] for m in sweep.METHODS if m != "random"]
+    assert {s.color for s in drawn} <= set(plots.OKABE_ITO)
+    assert len({(s.color, s.linestyle) for s in drawn}) == len(drawn)
+    first = drawn[: len(plots.MARKERS)]  # the learned rewards the paper compares
+    assert len({s.marker for s in first}) == len(first) and len({s.color for s in first[:7]}) == 7
+    for a, b in (("xirl", "xprefs"), ("xrlhf", "xtriplets")):  # hard to tell apart where their bands overlap
+        assert styles[a].color != styles[b].color and styles[a].marker != styles[b].marker
 
 
 def test_the_papers_held_out_embodiment_leads_the_committed_table():
@@ -300,3 +313,259 @@ def test_the_committed_json_schemas_are_current_and_accept_committed_files():
     bad["seed"] = -1
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate(bad, result_schema)
+
+
+# ---- submissions from strangers: what they cannot claim ----------------------------------------
+
+
+def _each_seed(sub: Path, change) -> None:
+    for seed in range(5):
+        edit(sub / f"seed{seed}/result.json", change)
+
+
+def test_a_folder_named_for_another_key_is_refused_so_no_second_reference_row_forms(tiny_board, tmp_path):
+    board = tmp_path / "submissions"
+    shutil.copytree(tiny_board, board)
+    forged = board / f"my_oracle__{HELD_OUT}__quick-custom"
+    shutil.copytree(folder(board, "gt_sac"), forged)
+    set_scores(forged, [0.01] * 5)  # a low "oracle" would inflate every normalised score
+    with pytest.raises(SubmissionError, match=rf"named 'my_oracle__{HELD_OUT}__quick-custom' but holds gt_sac__"):
+        validate(forged, rescore=False)
+    with pytest.raises(SubmissionError, match="my_oracle"):
+        build.build(board, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_reference_row_comes_only_from_the_shipped_method_file(tiny_board, tmp_path):
+    sub = copy(tiny_board, "gt_sac", tmp_path)
+    edit(sub / "manifest.json", lambda d: d["method_file"].update(sha256="1" * 64))
+    _each_seed(sub, lambda d: d["method_file"].update(sha256="1" * 64))  # consistent with the manifest
+    with pytest.raises(SubmissionError, match=r"gt_sac is a reference row .* only by the shipped algorithms/gt_sac"):
+        validate(sub, rescore=False)
+
+
+def _named_quick_with_custom_fields(sub: Path) -> None:
+    _each_seed(sub, lambda d: d["config"].update(name="quick"))
+
+
+def _seed_picked(sub: Path) -> None:
+    (sub / "seed4").rename(sub / "seed40")
+    edit(sub / "seed40/result.json", lambda d: d.update(seed=40))
+
+
+def _schema_version_1(sub: Path) -> None:
+    edit(sub / "seed0/result.json", lambda d: d.update(schema_version=1))
+
+
+def _labels_counted_zero(sub: Path) -> None:
+    edit(sub / "seed2/result.json", lambda d: d["labels"][0].update(count=0))
+
+
+def _ground_truth_seed_renamed(sub: Path) -> None:
+    gt = sub.parent / "gt_sac_seed0.json"  # the test puts it there
+    edit(gt, lambda d: d.update(method="xrlhf"))
+    shutil.copyfile(gt, sub / "seed0/result.json")
+
+
+def _command_breaking_the_code_span(sub: Path) -> None:
+    edit(sub / "manifest.json", lambda d: d.update(command="python x.py --seed {seed}` ![x](https://evil/x.png)"))
+
+
+def _command_with_a_heading(sub: Path) -> None:
+    edit(sub / "manifest.json", lambda d: d.update(command="python x.py --seed {seed}\n# Owned"))
+
+
+def _description_with_a_bidi_override(sub: Path) -> None:
+    edit(sub / "manifest.json", lambda d: d.update(description="harmless \u202eexe.txt"))
+
+
+def _label_type_with_a_pipe(sub: Path) -> None:
+    edit(sub / "seed0/result.json", lambda d: d["labels"][0].update(type="x | <img src=x onerror=alert(1)>"))
+
+
+def _lone_surrogate(sub: Path) -> None:
+    text = (sub / "manifest.json").read_text()
+    (sub / "manifest.json").write_text(text.replace('"description": "', '"description": "\\ud800', 1))
+
+
+@pytest.mark.parametrize(
+    ("tamper", "message"),
+    [
+        (_named_quick_with_custom_fields, "config.name is 'quick', but its fields make it 'quick-custom'"),
+        (_seed_picked, "seed40: a submission holds the seeds 0-4"),
+        (_schema_version_1, "seed0/result.json: schema_version is 1: a submission's results use the current schema"),
+        (_labels_counted_zero, "seed2/result.json: labels[0] (preferences) has count 0"),
+        (_ground_truth_seed_renamed, "mixes 2 reward kinds"),
+        (_ground_truth_seed_renamed, "seed0/result.json: reward.kind is 'ground_truth', but a xrlhf reward"),
+        (_command_breaking_the_code_span, "manifest.json: command holds '`'"),
+        (_command_with_a_heading, r"manifest.json: command holds the control character '\n'"),
+        (_description_with_a_bidi_override, r"description holds the control character '\u202e'"),
+        (_label_type_with_a_pipe, "labels[0].type: must be a name like 'preferences'"),
+        (_lone_surrogate, r"manifest.json: holds a string that is not valid Unicode ('\ud800'"),
+    ],
+)
+def test_a_submission_claiming_what_it_is_not_is_refused(tiny_board, tmp_path, tamper, message):
+    shutil.copyfile(folder(tiny_board, "gt_sac") / "seed0/result.json", tmp_path / "gt_sac_seed0.json")
+    sub = copy(tiny_board, "xrlhf", tmp_path)
+    tamper(sub)
+    with pytest.raises(SubmissionError) as info:
+        validate(sub, rescore=False)
+    assert message in str(info.value), str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("config", "message"),
+    [
+        ({"eval_every": 0}, "config.eval_every: must be an int in [1, 1,000,000,000], got 0"),
+        ({"eval_every": 0.5}, "config.eval_every: must be an int in [1, 1,000,000,000], got 0.5"),
+        ({"eval_every": [50]}, "config.eval_every: must be an int in [1, 1,000,000,000], got [50]"),
+        ({"eval_every": None}, "config.eval_every: must be an int in [1, 1,000,000,000], got None"),
+        ({"total_steps": 1e300}, "config.total_steps: must be an int in [1, 1,000,000,000], got 1e+300"),
+        ({"total_steps": 10**9, "eval_every": 1}, "config.eval_every: 1,000,000,000 total_steps evaluated every 1"),
+    ],
+)
+def test_malformed_config_values_are_refused_naming_the_file_and_the_field(tiny_board, tmp_path, config, message):
+    board = tmp_path / "submissions"
+    shutil.copytree(tiny_board, board)
+    edit(folder(board, "gt_sac") / "seed3/result.json", lambda d: d["config"].update(config))
+    with pytest.raises(SubmissionError) as info:
+        validate(folder(board, "gt_sac"), rescore=False)
+    assert "seed3/result.json" in str(info.value) and message in str(info.value), str(info.value)
+    with pytest.raises(SubmissionError, match=re.escape(message)):
+        build.build(board, tmp_path / "out")
+
+
+def test_an_incomplete_submission_holds_seeds_of_0_to_4_only_and_each_once(tiny_board, tmp_path):
+    sub = copy(tiny_board, "gt_sac", tmp_path)
+    shutil.rmtree(sub / "seed4")
+    assert sorted(validate(sub, rescore=False, seeds=4).results) == [0, 1, 2, 3]  # work in progress, so far
+    (sub / "seed3").rename(sub / "seed7")
+    edit(sub / "seed7/result.json", lambda d: d.update(seed=7))
+    with pytest.raises(SubmissionError, match="seed7: a submission holds the seeds 0-4"):
+        validate(sub, rescore=False, seeds=4)
+
+
+def test_what_the_readme_shows_of_a_submission_is_escaped():
+    hostile = "a|b `c` <img src=x onerror=alert(1)> [x](y)\n# heading"
+    assert build.markdown_text(hostile) == r"a\|b \`c\` \<img src=x onerror=alert(1)\> \[x\](y) # heading"
+    assert build.markdown_code("python x.py `--seed` {seed}\n## h") == "``python x.py `--seed` {seed} ## h``"
+    assert build.markdown_code("`x`") == "`` `x` ``"
+    assert build.markdown_text("gt_sac") == "gt_sac" and build.markdown_code("quick") == "`quick`"
+
+
+# ---- packing and building: only what was validated, only where asked ---------------------------
+
+
+def test_submit_packs_the_validated_files_under_the_folders_resolved_name(tiny_board, tmp_path, monkeypatch):
+    import tarfile
+
+    from mqme_bench.leaderboard import submission
+
+    sub = copy(tiny_board, "gt_sac", tmp_path)
+    monkeypatch.chdir(sub)
+    archive = pack(".", tmp_path / "a.tar.gz", rescore=False)
+    names = tarfile.open(archive).getnames()
+    assert names[0] == f"{sub.name}/manifest.json" and all(n.startswith(f"{sub.name}/seed") for n in names[1:])
+    again = pack(sub / "seed0" / "..", rescore=False)  # named by the folder it is, beside it, not inside
+    assert again == tmp_path / f"{sub.name}.tar.gz" and tarfile.open(again).getnames() == names
+
+    validated = submission.validate
+
+    def then_add_a_file(*args, **kwargs):
+        made = validated(*args, **kwargs)
+        (sub / "seed0" / "notes.txt").write_text("not validated")
+        return made
+
+    monkeypatch.setattr(submission, "validate", then_add_a_file)
+    assert tarfile.open(pack(sub, tmp_path / "b.tar.gz", rescore=False)).getnames() == names
+    (sub / "seed0" / "notes.txt").unlink()
+
+    def then_swap_a_file(*args, **kwargs):
+        made = validated(*args, **kwargs)
+        (sub / "seed1" / "result.json").unlink()
+        (sub / "seed1" / "result.json").symlink_to(sub / "seed2" / "result.json")
+        return made
+
+    monkeypatch.setattr(submission, "validate", then_swap_a_file)
+    with pytest.raises(ValueError, match=r"seed1/result\.json: is a symbolic link"):
+        pack(sub, tmp_path / "c.tar.gz", rescore=False)
+    assert not (tmp_path / "c.tar.gz").exists()
+
+
+def test_submit_checks_where_the_archive_goes_before_validating(tiny_board, tmp_path):
+    sub = copy(tiny_board, "gt_sac", tmp_path)
+    _four_seeds(sub)  # invalid: a check of --out that came after validation would report this instead
+    (tmp_path / "a-folder").mkdir()
+    bad = {tmp_path / "a-folder": "is a folder", tmp_path / "no" / "x.tar.gz": "cannot write",
+           sub / "inside.tar.gz": "inside the submission"}  # fmt: skip
+    for out, message in bad.items():
+        with pytest.raises(ValueError, match=message) as info:
+            pack(sub, out, rescore=False)
+        assert not isinstance(info.value, SubmissionError)
+    done = subprocess.run(["mqme-bench", "leaderboard", "submit", str(sub), "--out", str(tmp_path / "a-folder")],
+                          capture_output=True, text=True)  # fmt: skip
+    assert done.returncode == 2 and "is a folder" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_a_symlinked_output_folder_is_refused_and_nothing_behind_it_deleted(tiny_board, tmp_path):
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "holiday.png").write_bytes(b"precious")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "plots").symlink_to(victim)
+    with pytest.raises(ValueError, match="plots is a symbolic link"):
+        build.build(tiny_board, out)
+    (out / "plots").unlink()
+    (tmp_path / "linked").symlink_to(out)
+    with pytest.raises(ValueError, match="linked is a symbolic link"):
+        build.build(tiny_board, tmp_path / "linked")
+    assert (victim / "holiday.png").read_bytes() == b"precious" and list(out.iterdir()) == []
+    done = subprocess.run(["mqme-bench", "leaderboard", "build", "--submissions", str(tiny_board), "--out",
+                           str(tmp_path / "linked")], capture_output=True, text=True)  # fmt: skip
+    assert done.returncode == 2 and "is a symbolic link" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_a_killed_builds_temporary_files_are_reported_by_check_and_removed_by_the_next_build(tiny_board, tmp_path):
+    out = tmp_path / "out"
+    build.build(tiny_board, out)
+    assert build.differences(tiny_board, out) == []
+    left = [out / ".index.html.k1ll3d_x.tmp", out / "plots" / f".quick-custom__{HELD_OUT}__tau.png.abcd1234.tmp"]
+    for path in left:  # what a SIGKILL between mkstemp and os.replace leaves
+        path.write_bytes(b"half a file")
+    (out / "notes.tmp").write_text("not the build's")
+    assert build.differences(tiny_board, out) == sorted(f"{p.relative_to(out)} (temporary file of a killed build)"
+                                                        for p in left)  # fmt: skip
+    build.build(tiny_board, out)
+    assert not any(p.exists() for p in left) and (out / "notes.tmp").exists()
+    assert build.differences(tiny_board, out) == []
+
+
+def test_a_group_without_a_learned_reward_shows_no_tau_plot(tiny_board, tmp_path):
+    board = tmp_path / "submissions"
+    for method in ("random", "gt_sac"):
+        shutil.copytree(folder(tiny_board, method), folder(board, method))
+    written = build.build(board, tmp_path / "out")
+    assert {p.name for p in written if p.suffix == ".png"} == {
+        f"quick-custom__{HELD_OUT}__{k}.png" for k in ("curves", "final", "improvement")
+    }
+    readme = (tmp_path / "out" / "README.md").read_text()
+    assert "__curves.png)" in readme and "__tau.png" not in readme
+    assert "tau plot" not in (tmp_path / "out" / "index.html").read_text()
+
+
+def test_schemas_are_written_atomically_and_never_through_a_link(tmp_path):
+    from mqme_bench.leaderboard.schema import write_schemas
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    out = tmp_path / "schemas"
+    out.mkdir()
+    (out / "result-v2.schema.json").symlink_to(victim)
+    written = write_schemas(out)
+    assert victim.read_text() == "keep me" and not (out / "result-v2.schema.json").is_symlink()
+    assert {p.name: p.read_text() for p in written} == schema_files()
+    (tmp_path / "linked").symlink_to(out)
+    done = subprocess.run(["mqme-bench", "leaderboard", "schema", "--out", str(tmp_path / "linked")],
+                          capture_output=True, text=True)  # fmt: skip
+    assert done.returncode == 2 and "is a symbolic link" in done.stderr

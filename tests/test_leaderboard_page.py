@@ -2,20 +2,25 @@
 
 from __future__ import annotations
 
+import html
+import json
+import re
 import shutil
 import subprocess
+from pathlib import Path
+from typing import Final
 
 import imageio.v3 as iio
 import numpy as np
 import pytest
 from conftest import HELD_OUT, set_scores
 
-from mqme_bench.leaderboard import build
+from mqme_bench.leaderboard import build, plots
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="needs Chromium (apt-get install chromium; .ci/run does)")
 HEADER_GREY = (238, 238, 238)  # the table header's background, #eee
-PLOT_BLUE = (31, 119, 180)  # matplotlib's tab10 blue, ground-truth SAC's colour (build.method_colors)
+PLOT_BLUE = (0, 114, 178)  # Okabe-Ito blue, ground-truth SAC's colour (plots.method_styles)
 
 
 def _chromium(*args: str) -> subprocess.CompletedProcess:
@@ -34,7 +39,7 @@ def test_the_page_shows_the_table_and_the_plots_without_a_network(tiny_board, tm
     dom = _chromium("--dump-dom", page.as_uri())
     assert dom.returncode == 0, dom.stderr
     assert dom.stdout.count('<table class="board"') == 1 and dom.stdout.count("<tr>") >= 4
-    assert dom.stdout.count('src="data:image/png;base64,') == len(build.PLOT_KINDS)
+    assert dom.stdout.count('src="data:image/png;base64,') == len(plots.PLOT_KINDS)
     assert dom.stdout.count('<table id="references">') == 1  # the random and ground-truth scores
 
     shot = tmp_path / "page.png"
@@ -50,3 +55,48 @@ def test_the_page_shows_the_table_and_the_plots_without_a_network(tiny_board, tm
     assert colourful.sum() > 5_000, "no plot colours below the table: the embedded plots did not render"
     blue = np.all(np.abs(below - PLOT_BLUE) <= 8, axis=-1)
     assert blue.sum() > 200, "ground-truth SAC's curve colour is not on the page"
+
+
+_MEASURE_COMMANDS: Final = """
+<script>
+var cells = [];
+document.querySelectorAll("td.cmd").forEach(function (td) {
+  var pieces = Array.from(td.querySelectorAll("code span"));
+  var tops = new Set(), broken = 0;
+  pieces.forEach(function (p) {
+    var rects = p.getClientRects();
+    if (rects.length > 1) broken++;
+    Array.from(rects).forEach(function (r) { tops.add(Math.round(r.top)); });
+  });
+  cells.push({broken: broken, lines: tops.size, pieces: pieces.length});
+});
+document.body.setAttribute("data-commands", JSON.stringify(cells));
+</script>
+"""
+
+
+def _command_layout(page: Path, tmp_path: Path, width: int) -> list[dict]:
+    """How the page lays out its command cells at ``width`` px: per cell, flags broken across lines and lines."""
+    probe = tmp_path / f"probe-{page.parent.name}.html"
+    probe.write_text(page.read_text().replace("</body>", _MEASURE_COMMANDS + "</body>"))
+    dom = _chromium("--dump-dom", f"--window-size={width},2000", probe.resolve().as_uri())
+    assert dom.returncode == 0, dom.stderr
+    found = re.search(r'data-commands="([^"]*)"', dom.stdout)
+    assert found, "the measuring script did not run"
+    return json.loads(html.unescape(found.group(1)))
+
+
+def test_commands_wrap_between_arguments_never_inside_a_flag(tiny_board, tmp_path):
+    build.build(tiny_board, tmp_path / "out")  # its commands carry a dozen --protocol flags each
+    for width in (800, 1280):
+        cells = _command_layout(tmp_path / "out" / "index.html", tmp_path, width)
+        assert cells and all(c["pieces"] > 10 for c in cells)
+        assert all(c["broken"] == 0 for c in cells), cells  # "--protocol.total-steps 100" stays on one line
+
+
+def test_the_committed_pages_commands_take_two_lines_on_a_wide_screen_and_three_on_a_laptop(tmp_path):
+    committed = Path(__file__).resolve().parent.parent / "leaderboard" / "index.html"
+    for width, most in ((1600, 2), (1280, 3)):
+        cells = _command_layout(committed, tmp_path, width)
+        assert len(cells) >= 15
+        assert all(c["broken"] == 0 and c["lines"] <= most for c in cells), (width, cells)

@@ -347,7 +347,7 @@ def test_reading_refuses_duplicate_keys_deep_nesting_and_huge_files(tmp_path):
     big = tmp_path / "big.json"
     with open(big, "wb") as f:
         f.truncate(results.MAX_RESULT_BYTES + 1)
-    with pytest.raises(ResultsError, match="more than a results file may hold"):
+    with pytest.raises(ResultsError, match="bytes is more than such a file may hold"):
         read_result(big)
 
 
@@ -369,3 +369,71 @@ def test_results_are_written_readable_by_colleagues(tmp_path):
     finally:
         os.umask(old)
     assert path.stat().st_mode & 0o777 == 0o644
+
+
+def test_a_lone_surrogate_is_refused_when_parsing_not_when_writing_later(tmp_path):
+    path = write_result(make_result(), tmp_path / "r.json")
+    path.write_text(path.read_text().replace('"method": "xrlhf"', '"method": "xrlhf", "x": "\\ud800"'))
+    with pytest.raises(ResultsError, match=r"r\.json: holds a string that is not valid Unicode \('\\ud800'"):
+        read_result(path)
+
+
+@pytest.mark.parametrize(
+    ("config", "field"),
+    [
+        ({"eval_every": 0}, "config.eval_every"),
+        ({"eval_every": 0.5}, "config.eval_every"),
+        ({"eval_every": [5000]}, "config.eval_every"),
+        ({"eval_every": None}, "config.eval_every"),
+        ({"total_steps": 1e300}, "config.total_steps"),
+        ({"eval_episodes": True}, "config.eval_episodes"),
+        ({"learning_starts": -1}, "config.learning_starts"),
+    ],
+)
+def test_config_counts_are_bounded_ints_and_a_bad_one_is_named(tmp_path, config, field):
+    path = write_result(make_result(), tmp_path / "r.json")
+    data = json.loads(path.read_text())
+    data["config"].update(config)
+    path.write_text(json.dumps(data))
+    with pytest.raises(ResultsError, match=rf"r\.json is not a valid result(.|\n)*{field}: must be an int in \["):
+        read_result(path)
+
+
+def test_a_config_asking_for_more_evaluations_than_a_file_can_hold_is_refused():
+    data = make_result().to_dict()
+    data["config"].update(total_steps=10**9, eval_every=1)  # a 4 KB file that would ask for 10^9 evaluations
+    with pytest.raises(ResultsError, match=r"config\.eval_every: 1,000,000,000 total_steps evaluated every 1 steps"):
+        validate(data, "r.json")
+    data["config"].update(total_steps=500_000, eval_every=50)  # 10,000 evaluations: the most allowed
+    validate(data, "r.json")
+
+
+@pytest.mark.skipif(not os.path.isfile("/proc/self/mem"), reason="reading /proc/self/mem at 0 is an EIO on Linux")
+def test_an_io_error_on_an_existing_result_is_reported_as_one_naming_the_file(tmp_path):
+    import errno
+
+    path = tmp_path / "result.json"
+    path.symlink_to("/proc/self/mem")  # a regular file whose read fails with EIO
+    with pytest.raises(OSError) as raised:
+        results.check_writable(path)
+    assert raised.value.errno == errno.EIO and not isinstance(raised.value, FileExistsError)
+    assert str(path) in str(raised.value) and "overwrite" not in str(raised.value)
+    with pytest.raises(ResultsError, match=r"result\.json: cannot be read \(Input/output error\)"):
+        read_result(path)  # readers get a ResultsError saying so
+
+
+def test_temporary_files_of_interrupted_writes_do_not_make_a_checkout_dirty(tmp_path):
+    import subprocess
+
+    git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    (tmp_path / "leaderboard" / "plots").mkdir(parents=True)
+    (tmp_path / "leaderboard" / "index.html").write_text("page")
+    (tmp_path / "leaderboard" / "plots" / "a.png").write_text("plot")
+    subprocess.run([*git, "add", "-A"], check=True)
+    subprocess.run([*git, "commit", "-qm", "page"], check=True)
+    (tmp_path / "leaderboard" / ".index.html.k1ll3d_x.tmp").write_text("half a page")  # a build killed mid-write
+    (tmp_path / "leaderboard" / "plots" / ".a.png.abcd1234.tmp").write_text("half a plot")
+    assert results.git_state(tmp_path)[1] is False
+    (tmp_path / "leaderboard" / "notes.txt").write_text("an untracked file of one's own")
+    assert results.git_state(tmp_path)[1] is True

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -100,19 +101,41 @@ def test_a_submission_is_never_continued_with_another_version_of_its_method_file
     assert dry.returncode != 0 and f"(commit {first[:12]} has it)" in dry.stderr and "Traceback" not in dry.stderr
 
 
-def test_a_killed_sweep_resumes_its_run_from_the_checkpoint(tmp_path):
+def _children(pid: int) -> list[int]:
+    """The processes ``pid``'s threads started (Linux ``/proc``)."""
+    return [int(c) for task in Path(f"/proc/{pid}/task").iterdir() for c in (task / "children").read_text().split()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state not in ("Z", "X")  # a zombie has died, only its exit status is left
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads processes from Linux /proc")
+def test_a_killed_sweep_takes_its_cell_with_it_and_a_rerun_resumes_the_run_from_the_checkpoint(tmp_path):
     subs, runs = tmp_path / "subs", tmp_path / "runs"
     args = ["--methods", "gt_sac", "--seeds", "0", "--holdout", "longstick", "--submissions", str(subs),
             "--runs", str(runs), "--repo", str(ROOT), "--method-args", *_short(300, 100)]  # fmt: skip
-    proc = subprocess.Popen([sys.executable, "-m", "mqme_bench.cli", "sweep", *args], cwd=ROOT,
+    proc = subprocess.Popen([sys.executable, "-m", "mqme_bench", "sweep", *args], cwd=ROOT,
                             start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
     checkpoints = runs / "gt_sac__longstick__quick-custom__seed0" / "checkpoints"
     complete = "step-" + "?" * 10  # not step-<steps>.tmp, a checkpoint still being written
     deadline = time.monotonic() + 300
     while not any(checkpoints.glob(complete)) and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its method process, mid-run
+    children = _children(proc.pid)
+    os.kill(proc.pid, signal.SIGKILL)  # the sweep alone, mid-run: its method process must die with it
     proc.wait()
+    deadline = time.monotonic() + 30
+    while any(map(_alive, children)) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    orphans = [c for c in children if _alive(c)]
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)  # whatever the test itself left
+    assert children and not orphans, f"the method processes {orphans} outlived their sweep"
     assert any(checkpoints.glob(complete)), "no checkpoint was complete before the kill"
     assert not (subs / "gt_sac__longstick__quick-custom" / "seed0").exists()
     cells = sweep.grid(["gt_sac"], ["longstick"], [0], "quick", _short(300, 100))
@@ -191,3 +214,58 @@ def test_a_method_file_of_ones_own_that_learns_no_reward_fails_with_what_is_miss
     [outcome] = sweep.sweep(cells, submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=repo, progress=False)
     assert outcome.status == "failed" and "finished without reward.onnx" in outcome.note
     assert not (tmp_path / "subs").exists() or not any((tmp_path / "subs").iterdir())
+
+
+def test_seeds_stay_below_the_method_files_bound():
+    from mqme_bench import protocol
+
+    assert sweep.MAX_SEED == protocol.MAX_SEED
+    assert sweep.parse_seeds("998-999") == [998, 999]
+    for bad in ("0-100000000", "1000", "0-4,1000"):
+        with pytest.raises(ValueError, match=r"in 0-999"):
+            sweep.parse_seeds(bad)
+
+
+def test_a_cell_in_use_elsewhere_is_skipped_never_run_twice_or_failed(tmp_path, tiny_board):
+    import fcntl
+
+    runs, subs = tmp_path / "runs", tmp_path / "subs"
+    common = {"submissions": subs, "runs": runs, "repo": ROOT, "progress": False}
+    [cell] = sweep.grid(["random"], ["longstick"], [0], "quick", _short(100, 50))
+    with sweep.cell_lock(runs / cell.name) as holder:  # another sweep is running the cell
+        assert holder is None
+        [outcome] = sweep.sweep([cell], **common)
+    assert outcome.status == "skipped" and outcome.note.startswith("in use by another sweep")
+    with open(runs / cell.name / ".lock", "w") as lock:  # the method file, started by hand, is running it
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        lock.write("process 4242")
+        lock.flush()
+        [outcome] = sweep.sweep([cell], **common)
+    assert outcome.status == "skipped" and outcome.note.startswith("in use by process 4242")
+    assert not (runs / cell.name / "result.json").exists() and not subs.exists()  # nothing ran, nothing filed
+    finished = tiny_board / "random__longstick__quick-custom" / "seed0" / "result.json"
+    shutil.copyfile(finished, runs / cell.name / "result.json")  # the other process finished it
+    [outcome] = sweep.sweep([cell], **common)
+    assert outcome.status == "done" and outcome.files["result.json"] == finished.read_bytes()
+
+
+def test_reused_rewards_are_never_read_or_written_through_a_link(tmp_path):
+    [cell] = sweep.grid(["xrlhf"], ["longstick"], [0], "quick")
+    grid = tmp_path / "grid"
+    source = grid / "xrlhf" / "longstick" / "quick" / "seed0"
+    source.mkdir(parents=True)
+    (source / "reward.json").write_text("{}")
+    secret = tmp_path / "id_rsa"
+    secret.write_text("not a reward")
+    (source / "reward.onnx").symlink_to(secret)
+    with pytest.raises(ValueError, match=r"--reuse-rewards: .*reward\.onnx: is a symbolic link"):
+        sweep.sweep([cell], submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=ROOT,
+                    reuse_rewards=grid, progress=False)  # fmt: skip
+    (source / "reward.onnx").unlink()
+    (source / "reward.onnx").write_bytes(b"an artefact")
+    out = tmp_path / "runs" / cell.name
+    out.mkdir(parents=True)
+    (out / "reward.onnx").symlink_to(tmp_path / "made-through-a-dangling-link")
+    sweep.seed_reward(cell, grid, out)
+    assert not (tmp_path / "made-through-a-dangling-link").exists()
+    assert (out / "reward.onnx").read_bytes() == b"an artefact" and not (out / "reward.onnx").is_symlink()

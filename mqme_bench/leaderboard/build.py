@@ -14,7 +14,13 @@ config and held-out embodiment, and writes into ``out``:
 * ``scores.csv``: the raw matrix, one row per (method, config, embodiment, seed);
 * ``plots/<config>__<embodiment>__{curves,final,improvement,tau}.png``: learning curves (mean
   +- standard error), final scores with intervals, probability of improvement between every
-  pair of methods, and reward tau against final score.
+  pair of methods, and reward tau against final score (groups with a learned reward only);
+  ``mqme_bench.leaderboard.plots`` draws them, one colour-blind-safe style per method.
+
+Submissions are data from people we do not know: every text they bring is validated
+(``manifest``, ``results``) and escaped again where the README or the page shows it. ``out``
+and ``out/plots`` must be real folders, never links; a build holds a lock on ``out`` (one
+build at a time) and first removes the temporary files a killed build left there.
 
 Everything is sorted and seeded (``stats.BOOTSTRAP_SEED``) and no timestamp is written, so
 building twice from the same submissions gives byte-identical files (the plots with the
@@ -24,12 +30,16 @@ matplotlib version ``constraints.txt`` pins).
 from __future__ import annotations
 
 import base64
+import contextlib
 import csv
+import fcntl
 import html
 import io
 import os
+import re
 import tempfile
-from collections.abc import Iterable, Sequence
+import unicodedata
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
@@ -37,7 +47,9 @@ from typing import Final
 import numpy as np
 
 from mqme_bench.leaderboard import stats
+from mqme_bench.leaderboard.plots import method_styles, plot_group, plot_kinds
 from mqme_bench.leaderboard.submission import (
+    REFERENCE_METHOD_FILES,
     SEED_DIR,
     SEEDS,
     SUBMISSIONS_DIR,
@@ -47,14 +59,14 @@ from mqme_bench.leaderboard.submission import (
 )
 from mqme_bench.metrics import normalized_score
 from mqme_bench.results import Result, write_atomic
-from mqme_bench.sweep import METHODS
 
 OUT_DIR: Final = Path("leaderboard")
-REFERENCE_METHODS: Final = ("gt_sac", "random")
+REFERENCE_METHODS: Final = tuple(sorted(REFERENCE_METHOD_FILES))
 FIRST_HELD_OUT: Final = "mediumstick"
 """The paper's held-out embodiment (the method files' default ``--embodiment``): its group leads each config."""
-PLOT_KINDS: Final = ("curves", "final", "improvement", "tau")
 TEXT_COLUMNS: Final = ("method", "held-out", "config", "labels", "datasets", "seeds", "command")
+PAGE_DROPS: Final = ("held-out", "config")
+"""Columns the page leaves out of a group's table (its heading names them), to give the commands room."""
 
 
 @dataclass(frozen=True)
@@ -164,118 +176,6 @@ def group_rows(rows: Sequence[Row]) -> list[Group]:
 
 
 # ---------------------------------------------------------------------------------------------
-# Plots
-
-
-def _figure_bytes(fig) -> bytes:
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100, metadata={"Software": None})
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return buffer.getvalue()
-
-
-def method_colors(methods: Iterable[str]) -> dict[str, tuple[float, ...]]:
-    """One RGBA colour per method, the same in every plot of the leaderboard and in every rebuild.
-
-    The random policy is grey; the shipped methods take the palette in ``sweep.METHODS`` order
-    (ground-truth SAC blue, XIRL orange, XIRL-Mixed green, ...), so their colours do not change as
-    rows are added; methods of one's own follow in name order. The palette is tab10 without its
-    grey, then tab20's light shades without theirs: 18 colours, then it repeats.
-    """
-    import matplotlib
-
-    names = sorted(set(methods))
-    tab10, tab20 = matplotlib.colormaps["tab10"], matplotlib.colormaps["tab20"]
-    palette = [tab10(i) for i in range(10) if i != 7] + [tab20(i) for i in range(1, 20, 2) if i != 15]
-    shipped = [m for m in METHODS if m != "random"]
-    order = shipped + [m for m in names if m not in METHODS]
-    colors = {m: palette[i % len(palette)] for i, m in enumerate(order)}
-    colors["random"] = (0.5, 0.5, 0.5, 1.0)
-    return {m: colors[m] for m in names}
-
-
-def plot_group(group: Group, colors: dict[str, tuple[float, ...]]) -> dict[str, bytes]:
-    """The group's four plots as PNG bytes, by kind (``PLOT_KINDS``); ranked rows only, coloured by ``colors``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = group.ranked
-    title = f"held-out {group.embodiment}, {group.config} config, {SEEDS} seeds"
-    out = {}
-
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    for row in rows:
-        curves = [r.curve for r in row.results]
-        steps = [p.step for p in curves[0]]
-        scores = np.array([[p.eval_score for p in c] for c in curves])
-        mean = scores.mean(0)
-        se = scores.std(0, ddof=1) / np.sqrt(len(scores)) if len(scores) > 1 else np.zeros_like(mean)
-        if len(steps) == 1:  # the random policy: one evaluation, drawn as a level
-            ax.axhline(mean[0], color=colors[row.method], ls="--", lw=1.2, label=row.method)
-            continue
-        ax.plot(steps, mean, color=colors[row.method], lw=1.8, label=row.method)
-        ax.fill_between(steps, mean - se, mean + se, color=colors[row.method], alpha=0.2, lw=0)
-    ax.set(xlabel="environment steps", ylabel="eval_score (fraction of blocks in the goal)", title=title)
-    ax.set_ylim(bottom=0)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left", ncol=2)
-    fig.tight_layout()
-    out["curves"] = _figure_bytes(fig)
-
-    fig, ax = plt.subplots(figsize=(7, 0.45 * len(rows) + 1.4))
-    order = sorted(rows, key=lambda r: stats.iqm(r.finals))
-    for i, row in enumerate(order):
-        lo, hi = stats.bootstrap_ci(row.finals)
-        ax.plot([lo, hi], [i, i], color=colors[row.method], lw=6, alpha=0.5, solid_capstyle="butt")
-        ax.plot(stats.iqm(row.finals), i, "|", color="black", ms=14, mew=2)
-        ax.plot(row.finals, [i] * len(row.finals), "o", color=colors[row.method], ms=4, mfc="none")
-    ax.set_yticks(range(len(order)), [r.method for r in order])
-    ax.set(xlabel="final eval_score: IQM (bar), 95 % stratified-bootstrap CI (band), seeds (circles)", title=title)
-    ax.grid(axis="x", alpha=0.3)
-    fig.tight_layout()
-    out["final"] = _figure_bytes(fig)
-
-    n = len(rows)
-    fig, ax = plt.subplots(figsize=(0.6 * n + 2.8, 0.5 * n + 2))
-    matrix = np.array([[stats.probability_of_improvement(a.finals, b.finals) for b in rows] for a in rows])
-    ax.imshow(matrix, cmap="RdBu", vmin=0, vmax=1)
-    for i in range(n):
-        for j in range(n):
-            if i != j:
-                dark = abs(matrix[i, j] - 0.5) > 0.3
-                ax.text(j, i, f"{matrix[i, j]:.2f}", ha="center", va="center", fontsize=7,
-                        color="white" if dark else "black")  # fmt: skip
-    names = [r.method for r in rows]
-    ax.set_xticks(range(n), names, rotation=45, ha="right", fontsize=8)
-    ax.set_yticks(range(n), names, fontsize=8)
-    ax.set_title(f"P(row > column), final eval_score\n{title}", fontsize=9)
-    fig.tight_layout()
-    out["improvement"] = _figure_bytes(fig)
-
-    fig, ax = plt.subplots(figsize=(6, 4.2))
-    for row in rows:
-        tau = row.metric("kendall_tau")
-        if tau is None:
-            continue
-        ax.plot(tau, row.finals, "o", color=colors[row.method], ms=4, alpha=0.5)
-        ax.plot(tau.mean(), row.finals.mean(), "D", color=colors[row.method], ms=8, mec="black", label=row.method)
-    ax.set(xlabel="Kendall's tau of the reward on the held-out test demos", ylabel="final eval_score", title=title)
-    ax.grid(alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=8)
-    else:
-        ax.text(0.5, 0.5, "no learned reward ranked in this group yet", ha="center", va="center",
-                transform=ax.transAxes, color="0.4")  # fmt: skip
-    fig.tight_layout()
-    out["tau"] = _figure_bytes(fig)
-    return out
-
-
-# ---------------------------------------------------------------------------------------------
 # Tables
 
 
@@ -368,25 +268,51 @@ SUBMITTING: Final = """\
    identifies the file that produced every seed by its sha256 (`method_file`) and the command (`{seed}` for the
    seed). Each results file records the commit of the mqme-bench checkout it ran from and whether it was clean.
 3. **Validate and pack it**: `mqme-bench leaderboard submit leaderboard/submissions/<folder>` checks everything
-   `validate` checks (schema, 5 distinct seeds, one config, dataset version and held-out embodiment, no label
-   from the held-out embodiment, complete curves, and each artefact's reward metrics recomputed from the file) and
-   writes `<folder>.tar.gz`. Then run `mqme-bench leaderboard build` and open a pull request that adds the
-   folder and the rebuilt `leaderboard/` files (or attach the archive to an issue); CI rebuilds this page from
-   the submissions and fails if that changes any committed file.
+   `validate` checks (the current results schema, the seeds 0-4, one config named as its fields say, one dataset
+   version, reward kind and held-out embodiment, the folder named after them, no label from the held-out
+   embodiment, complete curves, one-line text, and each artefact's reward metrics recomputed from the file) and
+   writes `<folder>.tar.gz` of exactly the files it checked. The `gt_sac` and `random` rows are the 0 and 100 of
+   the normalised scores: they come only from the shipped `algorithms/gt_sac.py` and `algorithms/random_policy.py`.
+   Then run `mqme-bench leaderboard build` and open a pull request that adds the folder and the rebuilt
+   `leaderboard/` files (or attach the archive to an issue); CI rebuilds this page from the submissions and fails
+   if that changes any committed file.
 
 Only results count: the rank is the final `eval_score` of SAC on the held-out embodiment, trained on your
 reward. Rows with fewer than 5 seeds are listed under "seeds so far" and not ranked.
 """
 
 
+_MARKUP: Final = re.compile(r"([\\`*\[\]<>|~])")
+"""Characters that start Markdown or HTML markup inline: emphasis, links and images, raw HTML, code, table cells."""
+
+
+def _one_line(text: str) -> str:
+    """``text`` with every control or format character (line breaks, bidi overrides) made a space."""
+    return "".join(" " if unicodedata.category(ch) in ("Cc", "Cf") else ch for ch in text)
+
+
+def markdown_text(text: str) -> str:
+    """``text`` as inline Markdown that shows as itself, even in a table cell: one line, markup backslash-escaped."""
+    return _MARKUP.sub(r"\\\1", _one_line(text))
+
+
+def markdown_code(text: str) -> str:
+    """``text`` as one Markdown code span that shows as itself: one line, fenced by more backticks than it holds."""
+    flat = _one_line(text)
+    fence = "`" * (max((len(run) for run in re.findall("`+", flat)), default=0) + 1)
+    pad = " " if flat.startswith("`") or flat.endswith("`") else ""
+    return f"{fence}{pad}{flat}{pad}{fence}"
+
+
 def _markdown_table(cells: Sequence[dict[str, str]]) -> list[str]:
-    """Rows of cells by column header as Markdown lines; ``TEXT_COLUMNS`` left-aligned, the rest right."""
+    """Rows of cells by column header as Markdown lines; ``TEXT_COLUMNS`` left-aligned and escaped, the rest right."""
     headers = list(cells[0])
     return [
         "| " + " | ".join(headers) + " |",
         "|" + "|".join("---" if h in TEXT_COLUMNS else "---:" for h in headers) + "|",
-        *("| " + " | ".join(c[h] for h in headers) + " |" for c in cells),
-    ]
+        *("| " + " | ".join(markdown_text(c[h]) if h in TEXT_COLUMNS else c[h] for h in headers) + " |"
+          for c in cells),
+    ]  # fmt: skip
 
 
 def _readme(groups: Sequence[Group]) -> str:
@@ -406,13 +332,14 @@ def _readme(groups: Sequence[Group]) -> str:
         SUBMITTING,
     ]
     for group in groups:
-        lines += [f"## Held-out {group.embodiment}, `{group.config}` config", ""]
+        lines += [f"## Held-out {markdown_text(group.embodiment)}, {markdown_code(group.config)} config", ""]
         first = group.rows[0].submission.first
         datasets = sorted({f"{d.id} ({d.role})" for r in group.rows for d in r.submission.first.datasets})
+        steps, every, episodes = (markdown_text(str(first.config.get(k, "–"))) for k in
+                                  ("total_steps", "eval_every", "eval_episodes"))  # fmt: skip
         lines.append(
-            f"Protocol: {first.config.get('total_steps', '–')} SAC steps, evaluation every "
-            f"{first.config.get('eval_every', '–')} steps on {first.config.get('eval_episodes', '–')} episodes; "
-            f"datasets: {', '.join(datasets) or 'none'}."
+            f"Protocol: {steps} SAC steps, evaluation every {every} steps on {episodes} episodes; "
+            f"datasets: {markdown_text(', '.join(datasets)) or 'none'}."
         )
         lines.append("")
         if group.ranked:
@@ -421,13 +348,14 @@ def _readme(groups: Sequence[Group]) -> str:
                 lines += ["Normalised scores need complete `random` and `gt_sac` rows of this group.", ""]
             lines.append("Commands (one per seed, `{seed}` from the seeds column):")
             lines.append("")
-            lines += [f"- `{r.method}`: `{r.submission.manifest.command}`" for r in group.ranked]
+            lines += [f"- {markdown_code(r.method)}: {markdown_code(r.submission.manifest.command)}"
+                      for r in group.ranked]  # fmt: skip
             lines.append("")
-            for kind in PLOT_KINDS:
+            for kind in plot_kinds(group):
                 lines += [f"![{kind}](plots/{group.key}__{kind}.png)", ""]
         if group.in_progress:
             lines += ["**Seeds so far** (not ranked until 5 seeds are in):", ""]
-            lines += [f"- `{r.method}`: {so_far(r)}" for r in group.in_progress]
+            lines += [f"- {markdown_code(r.method)}: {markdown_text(so_far(r))}" for r in group.in_progress]
             lines.append("")
     references = reference_cells(groups)
     if references:
@@ -465,14 +393,33 @@ def _sort_value(text: str) -> str:
         return text
 
 
+def command_html(command: str) -> str:
+    """A command as HTML code that wraps only between its arguments, never inside a flag or between it and its value.
+
+    The command is split before each `` --``; each piece is a ``<span>`` the page keeps on one line.
+    """
+    pieces = re.split(r" (?=--)", command)
+    return "<code>" + " ".join(f"<span>{html.escape(p)}</span>" for p in pieces) + "</code>"
+
+
+UNBROKEN: Final = {"datasets": ", ", "IQM [95 % CI]": " ["}
+"""Cells the page wraps only at this separator: a dataset id, or an interval, is never broken."""
+
+
+def _unbroken(text: str, header: str) -> str:
+    """A cell as HTML that wraps only at its column's ``UNBROKEN`` separator (each piece a ``<span>`` kept whole)."""
+    sep = UNBROKEN[header]
+    return html.escape(sep).join(f"<span>{html.escape(piece)}</span>" for piece in text.split(sep))
+
+
 def _html(groups: Sequence[Group], plots: dict[str, bytes]) -> str:
     esc = html.escape
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8"><title>mqme-bench leaderboard</title>',
-        "<style>body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}"
+        "<style>body{font-family:sans-serif;max-width:1500px;margin:2em auto;padding:0 1em;color:#222}"
         "table{border-collapse:collapse;font-size:13px;margin:1em 0}th,td{border:1px solid #ccc;padding:4px 6px}"
-        "div.wide{overflow-x:auto}td code{overflow-wrap:anywhere}"
+        "div.wide{overflow-x:auto}td span{white-space:nowrap}td.cmd code{font-size:12px}"
         "th{background:#eee}table.board th{cursor:pointer;user-select:none}td.num{text-align:right}"
         "img{max-width:100%;border:1px solid #ddd;margin:.5em 0}code{background:#f4f4f4}</style></head><body>",
         "<h1>mqme-bench leaderboard</h1>",
@@ -485,7 +432,7 @@ def _html(groups: Sequence[Group], plots: dict[str, bytes]) -> str:
         parts.append(f"<h2>Held-out {esc(group.embodiment)}, <code>{esc(group.config)}</code> config</h2>")
         if group.ranked:
             cells = [table_cells(group, r) for r in group.ranked]
-            headers = [*cells[0], "command"]
+            headers = [h for h in cells[0] if h not in PAGE_DROPS] + ["command"]
             parts.append(f'<div class="wide"><table class="board" id="{esc(group.key)}"><thead><tr>')
             parts += [f"<th>{esc(h)}</th>" for h in headers]
             parts.append("</tr></thead><tbody>")
@@ -493,12 +440,12 @@ def _html(groups: Sequence[Group], plots: dict[str, bytes]) -> str:
                 c = {**c, "command": row.submission.manifest.command}
                 tds = []
                 for h in headers:
-                    cls = "" if h in TEXT_COLUMNS else ' class="num"'
-                    value = f"<code>{esc(c[h])}</code>" if h == "command" else esc(c[h])
+                    cls = ' class="cmd"' if h == "command" else "" if h in TEXT_COLUMNS else ' class="num"'
+                    value = command_html(c[h]) if h == "command" else _unbroken(c[h], h) if h in UNBROKEN else esc(c[h])
                     tds.append(f'<td{cls} data-v="{esc(_sort_value(c[h]))}">{value}</td>')
                 parts.append("<tr>" + "".join(tds) + "</tr>")
             parts.append("</tbody></table></div>")
-            for kind in PLOT_KINDS:
+            for kind in plot_kinds(group):
                 data = base64.b64encode(plots[f"{group.key}__{kind}"]).decode()
                 parts.append(f'<img alt="{esc(kind)} plot" src="data:image/png;base64,{data}">')
         if group.in_progress:
@@ -551,30 +498,72 @@ def build(
     """Validate every submission and write the leaderboard files into ``out``; the paths written (sorted).
 
     ``rescore`` also recomputes each artefact's reward metrics (``validate``'s slow check).
-    Plots of groups that no longer exist are removed, so ``out/plots`` holds exactly this build's.
+    Plots of groups that no longer exist are removed, so ``out/plots`` holds exactly this build's;
+    so are the temporary files of a build killed mid-write. ``ValueError`` if ``out`` or
+    ``out/plots`` is a symbolic link (nothing is written or removed through one).
     """
     out = Path(out)
     groups = group_rows(load_rows(submissions, rescore=rescore))
-    colors = method_colors(row.method for group in groups for row in group.ranked)
+    styles = method_styles(row.method for group in groups for row in group.ranked)
     plots: dict[str, bytes] = {}
     for group in groups:
         if group.ranked:
-            plots.update({f"{group.key}__{k}": v for k, v in plot_group(group, colors).items()})
+            plots.update({f"{group.key}__{k}": v for k, v in plot_group(group, styles, SEEDS).items()})
     files = {
         out / "README.md": _readme(groups).encode(),
         out / "index.html": _html(groups, plots).encode(),
         out / "scores.csv": _csv([r for g in groups for r in g.rows]).encode(),
     }
     files.update({out / "plots" / f"{name}.png": data for name, data in plots.items()})
-    plot_dir = out / "plots"
-    if plot_dir.is_dir():
-        for stale in plot_dir.glob("*.png"):
-            if stale not in files:
-                stale.unlink()
-    for path, data in files.items():
-        if not path.is_file() or path.read_bytes() != data:
-            write_atomic(path, data)
+    with _held(out) as folders:
+        for folder, fd in folders.items():
+            for name in os.listdir(fd):
+                stale_plot = folder.name == "plots" and name.endswith(".png") and folder / name not in files
+                if stale_plot or _TEMP.fullmatch(name):
+                    os.unlink(name, dir_fd=fd)
+        for path, data in files.items():
+            if not path.is_file() or path.read_bytes() != data:
+                write_atomic(path, data)
     return sorted(files)
+
+
+_TEMP: Final = re.compile(r"\.(?:README\.md|index\.html|scores\.csv|[^/]+\.png)\.[a-z0-9_]{8}\.tmp")
+"""A temporary file ``write_atomic`` makes beside a leaderboard file: left behind only by a build killed mid-write."""
+
+
+@contextlib.contextmanager
+def _held(out: Path) -> Iterator[dict[Path, int]]:
+    """Lock ``out`` (made if absent) for one build; yield it and ``out/plots`` (if present) as open folders.
+
+    The folders are opened without following links (``ValueError`` for a link), so what is
+    removed through their descriptors is removed in them; the lock (``flock`` on ``out``
+    itself, no lock file) makes a second build wait, so a temporary file found is a dead build's.
+    """
+    folders: dict[Path, int] = {}
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for folder in (out, out / "plots"):
+            try:
+                folders[folder] = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW)
+            except FileNotFoundError:
+                continue
+            except OSError:
+                if os.path.islink(folder):
+                    raise ValueError(f"{folder} is a symbolic link: the leaderboard is written into real folders "
+                                     "only") from None  # fmt: skip
+                raise
+        fcntl.flock(folders[out], fcntl.LOCK_EX)
+        yield folders
+    finally:
+        for fd in folders.values():
+            os.close(fd)
+
+
+def stale_temps(out: str | os.PathLike = OUT_DIR) -> list[Path]:
+    """The temporary files a killed build left in ``out`` and ``out/plots`` (the next build removes them)."""
+    out = Path(out)
+    return sorted(p for folder in (out, out / "plots") if folder.is_dir() and not folder.is_symlink()
+                  for p in folder.iterdir() if _TEMP.fullmatch(p.name))  # fmt: skip
 
 
 def summary(groups: Sequence[Group]) -> str:
@@ -587,10 +576,14 @@ def summary(groups: Sequence[Group]) -> str:
 def differences(
     submissions: str | os.PathLike = SUBMISSIONS_DIR, out: str | os.PathLike = OUT_DIR, *, rescore: bool = False
 ) -> list[str]:
-    """The files of ``out`` that ``build`` would write differently, add or remove (relative paths; [] if none)."""
+    """The files of ``out`` that ``build`` would write differently, add or remove (relative paths; [] if none).
+
+    Stale plots and the temporary files of a killed build (``stale_temps``) are listed as such.
+    """
     out = Path(out)
     with tempfile.TemporaryDirectory() as tmp:
         made = {p.relative_to(tmp): p.read_bytes() for p in build(submissions, tmp, rescore=rescore)}
     plots = {p.relative_to(out) for p in (out / "plots").glob("*.png")} if (out / "plots").is_dir() else set()
     differ = [str(rel) for rel, data in made.items() if not (out / rel).is_file() or (out / rel).read_bytes() != data]
-    return sorted(differ + [f"{rel} (stale)" for rel in plots - set(made)])
+    temps = [f"{p.relative_to(out)} (temporary file of a killed build)" for p in stale_temps(out)]
+    return sorted(differ + [f"{rel} (stale)" for rel in plots - set(made)] + temps)

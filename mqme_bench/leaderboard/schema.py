@@ -1,6 +1,6 @@
 """JSON Schema (draft 2020-12) documents of the results file and the submission manifest, for other tools.
 
-They describe the shape ``mqme_bench.results.validate`` and ``submission.read_manifest`` check;
+They describe the shape ``mqme_bench.results.validate`` and ``manifest.read_manifest`` check;
 the Python checks remain the reference and add what a schema cannot say (``final`` equals the
 last curve point, steps increase, a dataset id's version matches ``version``, provenance rules
 by stage and reward kind). ``mqme-bench leaderboard schema --out DIR`` writes them;
@@ -11,15 +11,19 @@ from __future__ import annotations
 
 import json
 from dataclasses import fields
+from pathlib import Path
 from typing import Any, Final
 
+from mqme_bench import results
 from mqme_bench.data.cards import ID_PATTERN
 from mqme_bench.envs.embodiments import EMBODIMENTS
-from mqme_bench.leaderboard import submission
+from mqme_bench.leaderboard import manifest
 from mqme_bench.metrics import RewardMetrics
 from mqme_bench.results import (
+    CONFIG_COUNTS,
     DATASET_ROLES,
     HARDWARE_KEYS,
+    MAX_CONFIG_COUNT,
     MAX_SEED_VALUE,
     REWARD_KINDS,
     SCHEMA_VERSION,
@@ -31,6 +35,10 @@ from mqme_bench.results import (
 DRAFT: Final = "https://json-schema.org/draft/2020-12/schema"
 NAME: Final = {"type": "string", "pattern": r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$"}
 SHA256: Final = {"type": "string", "pattern": "^[0-9a-f]{64}$"}
+TEXT: Final = r"[^\u0000-\u001f\u007f]"
+"""A character of one line of free text (the Python check also refuses format characters such as bidi overrides)."""
+CODE: Final = r"[^`|\u0000-\u001f\u007f]"
+"""A character of free text shown as code: no backtick, no pipe."""
 
 
 def _nullable(schema: dict[str, Any]) -> dict[str, Any]:
@@ -61,7 +69,13 @@ def result_schema() -> dict[str, Any]:
         "stage": {"enum": list(STAGES)},
         "config": {
             "type": "object",
-            "properties": {"name": NAME},
+            "properties": {
+                "name": NAME,
+                **{
+                    k: {"type": "integer", "minimum": lo, "maximum": MAX_CONFIG_COUNT}
+                    for k, lo in CONFIG_COUNTS.items()
+                },
+            },
             "required": ["name"],
             "additionalProperties": {"type": ["number", "string", "boolean", "array", "null"]},
         },
@@ -90,7 +104,7 @@ def result_schema() -> dict[str, Any]:
             "type": "array",
             "items": _object(
                 {
-                    "type": {"type": "string", "minLength": 1},
+                    "type": NAME,
                     "count": {"type": "integer", "minimum": 0},
                     "params": {"type": "object"},
                 }
@@ -128,29 +142,49 @@ def result_schema() -> dict[str, Any]:
 
 
 def manifest_schema() -> dict[str, Any]:
-    """The submission manifest, version ``submission.MANIFEST_VERSION``."""
+    """The submission manifest, version ``manifest.MANIFEST_VERSION``."""
     properties = {
-        "manifest_version": {"const": submission.MANIFEST_VERSION},
+        "manifest_version": {"const": manifest.MANIFEST_VERSION},
         "method": NAME,
-        "description": {"type": "string", "minLength": 1, "maxLength": submission.MAX_DESCRIPTION},
-        "code_url": {"type": "string", "minLength": 1, "maxLength": 500},
+        "description": {
+            "type": "string",
+            "minLength": 1,
+            "maxLength": manifest.MAX_DESCRIPTION,
+            "pattern": f"^{TEXT}*$",
+        },
+        "code_url": {"type": "string", "minLength": 1, "maxLength": 500, "pattern": f"^{CODE}*$"},
         "method_file": _object({"path": {"type": "string"}, "sha256": SHA256}),
-        "command": {"type": "string", "minLength": 1, "maxLength": 2000, "pattern": r"\{seed\}"},
+        "command": {"type": "string", "minLength": 1, "maxLength": 2000, "pattern": f"^{CODE}*\\{{seed\\}}{CODE}*$"},
     }
-    assert tuple(properties) == submission.MANIFEST_KEYS
+    assert tuple(properties) == manifest.MANIFEST_KEYS
     return {
         "$schema": DRAFT,
-        "$id": f"https://mqme-bench.invalid/schemas/manifest-v{submission.MANIFEST_VERSION}.schema.json",
-        "title": f"mqme-bench submission manifest, version {submission.MANIFEST_VERSION}",
-        "description": "Who made a submission and how; see mqme_bench.leaderboard.submission.",
+        "$id": f"https://mqme-bench.invalid/schemas/manifest-v{manifest.MANIFEST_VERSION}.schema.json",
+        "title": f"mqme-bench submission manifest, version {manifest.MANIFEST_VERSION}",
+        "description": "Who made a submission and how; see mqme_bench.leaderboard.manifest.",
         **_object(properties),
     }
+
+
+def write_schemas(out: Path) -> list[Path]:
+    """Write ``schema_files()`` into the folder ``out`` (made if absent, never a link); the paths written.
+
+    Each file is written atomically (``results.write_atomic``): a link at a file's path is
+    replaced, never written through.
+    """
+    if out.is_symlink():
+        raise ValueError(f"{out} is a symbolic link: schemas are written into a real folder only")
+    written = []
+    for name, text in schema_files().items():
+        results.write_atomic(out / name, text.encode())
+        written.append(out / name)
+    return written
 
 
 def schema_files() -> dict[str, str]:
     """File name -> JSON text of every published schema."""
     docs = {
         f"result-v{SCHEMA_VERSION}.schema.json": result_schema(),
-        f"manifest-v{submission.MANIFEST_VERSION}.schema.json": manifest_schema(),
+        f"manifest-v{manifest.MANIFEST_VERSION}.schema.json": manifest_schema(),
     }
     return {name: json.dumps(doc, indent=2) + "\n" for name, doc in docs.items()}

@@ -1,40 +1,43 @@
-"""Submission folders: the layout, the manifest, and the validation every submission passes before it is counted.
+"""Submission folders: the layout, and the validation every submission passes before it is counted.
 
 A submission is one method on one protocol config and held-out embodiment, over ``SEEDS``
 seeds, in a folder of plain files::
 
     <method>__<embodiment>__<config>/
-        manifest.json          who made it and how (``Manifest``)
+        manifest.json          who made it and how (``mqme_bench.leaderboard.manifest``)
         seed0/result.json      the RL-stage results file of seed 0 (``mqme_bench.results``)
         seed0/reward.onnx      the reward artefact seed 0 trained on (learned rewards only)
         seed1/ ...
 
-``validate(folder)`` treats the folder as untrusted: files are only parsed as JSON with size
-and depth limits and artefacts only opened through ``mqme_bench.rewards.load_reward`` (ONNX,
-checksummed); nothing is unpickled or executed, and symbolic links, devices and unexpected
-files are refused. It checks every results file against the schema, exactly ``SEEDS``
-distinct seeds that match their folders, one method, config, held-out embodiment and set of
-dataset versions, that no label came from the held-out embodiment, that each curve has every
-evaluation the config asks for and ``final`` is its last point, that each artefact is the one
-its result names, and (``rescore=True``) recomputes the reward metrics from each artefact on
-the held-out test demos. Every problem is reported, each with the file it is in.
+``validate(folder)`` treats the folder as untrusted: each file is read once, as bytes (a
+regular file under a size limit, never through a link), JSON is parsed with depth limits and
+artefacts are only opened through ``mqme_bench.rewards.load_reward`` (ONNX, checksummed);
+nothing is unpickled or executed, and symbolic links, devices and unexpected files are
+refused. It checks:
 
-Manifest, version 1 (all keys required, no others):
+* every results file against the current schema (``results.SCHEMA_VERSION``; older files are
+  refused, not upgraded), finished and of the RL stage, in the folder of its seed;
+* the seeds: exactly ``0 .. SEEDS - 1`` (work in progress: fewer, but none outside them, none twice);
+* one method, config, held-out embodiment, set of dataset versions and reward kind, and the
+  folder named ``<method>__<embodiment>__<config>`` of them, so a board holds one submission per key;
+* the config: a protocol config whose name is what ``protocol.named_config`` gives its fields;
+* the reward kind the method has (``sweep.method_spec``: ``gt_sac`` ground truth, ``random``
+  none, every other method learned), and the reference rows ``gt_sac`` and ``random`` (the 0
+  and 100 of every normalised score) made by the shipped method files, by sha256;
+* a learned reward's labels: each kind consumed (count > 0) from the training embodiments only;
+* each curve has every evaluation the config asks for and ``final`` is its last point;
+* each artefact is the one its result names, and (``rescore=True``) its reward metrics
+  recomputed on the held-out test demos agree with the stored ones.
 
-| key | type | content |
-|---|---|---|
-| ``manifest_version`` | int | 1 |
-| ``method`` | str | the method name every result carries |
-| ``description`` | str | one paragraph: what the method learns from and how (at most 2,000 characters) |
-| ``code_url`` | str | where the code lives: a URL, or a path in this repository |
-| ``method_file`` | object | ``path`` and ``sha256`` of the file that produced every result |
-| ``command`` | str | the command that produced each seed, ``{seed}`` standing for the seed |
+Every problem is reported, each with the file it is in. ``pack`` archives exactly the bytes
+validated (each file's sha256 is kept and checked again as it is packed).
 """
 
 from __future__ import annotations
 
-import ast
+import gzip
 import hashlib
+import io
 import json
 import math
 import os
@@ -42,30 +45,36 @@ import re
 import tarfile
 import tempfile
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
 from mqme_bench import results
+from mqme_bench.leaderboard.manifest import (
+    DESCRIPTIONS,
+    MAX_MANIFEST_BYTES,
+    Manifest,
+    manifest_for,
+    manifest_from,
+    manifest_json,
+)
 from mqme_bench.results import Result, ResultsError
 
 SUBMISSIONS_DIR: Final = Path("leaderboard") / "submissions"
 MANIFEST_FILE: Final = "manifest.json"
 RESULT_FILE: Final = "result.json"
 ARTEFACT_FILE: Final = "reward.onnx"
-MANIFEST_VERSION: Final = 1
 SEEDS: Final = 5
-"""Seeds a submission must hold: the paper's protocol (5 seeds per method)."""
-MAX_MANIFEST_BYTES: Final = 64 * 2**10
+"""Seeds a submission must hold, 0 to 4: the paper's protocol (5 seeds per method)."""
 MAX_RESULT_BYTES: Final = 4 * 2**20
 """A 50k-step quick run's results file is about 10 KB; a paper run's with 50 evaluations about 20 KB."""
 MAX_ARTEFACT_BYTES: Final = 128 * 2**20
 """A quick-config artefact is under 4 MB, the paper config's ResNet18 45 MB."""
-MAX_DESCRIPTION: Final = 2000
 METRIC_TOLERANCE: Final = 1e-4
 """Recomputed reward metrics must agree with the stored ones to this (ONNX round-off across CPUs)."""
 SEED_DIR: Final = re.compile(r"^seed(0|[1-9][0-9]{0,2})$")
-MANIFEST_KEYS: Final = ("manifest_version", "method", "description", "code_url", "method_file", "command")
+REFERENCE_METHOD_FILES: Final = {"gt_sac": "algorithms/gt_sac.py", "random": "algorithms/random_policy.py"}
+"""The reference rows and the shipped files (in the mqme-bench checkout) that alone may make them."""
 
 
 class SubmissionError(ValueError):
@@ -78,28 +87,17 @@ class SubmissionError(ValueError):
 
 
 @dataclass(frozen=True)
-class Manifest:
-    """Who made a submission and how; see the module docstring for the fields."""
-
-    method: str
-    description: str
-    code_url: str
-    method_file: dict[str, str]
-    command: str
-    manifest_version: int = MANIFEST_VERSION
-
-    def to_dict(self) -> dict[str, Any]:
-        data = asdict(self)
-        return {k: data[k] for k in MANIFEST_KEYS}
-
-
-@dataclass(frozen=True)
 class Submission:
-    """A validated submission: its folder, manifest and results by seed (artefact paths beside them)."""
+    """A validated submission: its folder (resolved), manifest, results by seed, and the files validated.
+
+    ``files`` maps each file's path in the folder (``seed0/result.json``) to the sha256 of the
+    bytes that were validated.
+    """
 
     folder: Path
     manifest: Manifest
     results: dict[int, Result]
+    files: dict[str, str] = field(default_factory=dict)
 
     @property
     def method(self) -> str:
@@ -123,23 +121,6 @@ def seed_finished(root: str | os.PathLike, method: str, embodiment: str, config:
     except (OSError, ResultsError):
         return False
     return result.status == "finished" and result.stage == "rl"
-
-
-def describe(method_file: Path) -> str:
-    """The first paragraph of a method file's docstring (read with ``ast``, never imported)."""
-    doc = ast.get_docstring(ast.parse(method_file.read_text()))
-    return " ".join((doc or method_file.stem).split("\n\n")[0].split())
-
-
-def manifest_for(method: str, method_file: Path, command: str, repo: Path, description: str | None = None) -> Manifest:
-    """The manifest of a benchmark method run from ``repo`` (its code is the file in this repository)."""
-    rel = method_file.resolve().relative_to(repo.resolve()).as_posix()
-    digest = hashlib.sha256(method_file.read_bytes()).hexdigest()
-    return Manifest(method, description or describe(method_file), rel, {"path": rel, "sha256": digest}, command)
-
-
-def manifest_json(manifest: Manifest) -> bytes:
-    return (json.dumps(manifest.to_dict(), indent=2) + "\n").encode()
 
 
 def file_seed(
@@ -171,38 +152,18 @@ def file_seed(
     return written
 
 
-DESCRIPTIONS: Final = {
-    "random": "The uniform-random policy on the protocol's evaluation episodes: the zero of normalised scores. "
-    "No reward, no training.",
-    "gt_sac": "SAC trained with the environment's own sparse reward (the fraction of blocks in the goal) on the "
-    "held-out embodiment: the oracle every learned reward is measured against (100 on the normalised scale).",
-    "xirl": "XIRL (Zakka et al., 2021): a ResNet-style encoder trained with temporal cycle-consistency (TCC) on "
-    "near-optimal demo videos of the three training embodiments; the reward is the negative distance, scaled, "
-    "from the embedding of the current frame to the mean embedding of the demos' final frames.",
-    "xirl_mixed": "XIRL trained on the mixed-quality, mixed-embodiment demos (0 to 3 blocks pushed in) instead "
-    "of near-optimal ones; goal embedding from the goal set of successful final frames.",
-    "goal_classifier": "A frame classifier trained to tell goal-set frames (successful final frames) from frames "
-    "of the mixed-quality demos; the reward is its probability of the goal.",
-    "xrlhf": "X-RLHF: a scalar reward network trained end to end from pairwise preferences between "
-    "mixed-quality demos of different training embodiments (Bradley-Terry loss, synthetic teacher).",
-    "xprefs": "XPrefs: a representation trained from pairwise preferences through a distance-to-goal reward "
-    "(the preferred demo ends closer to the goal embedding); reward = negative distance to the goal.",
-    "xtriplets": "XTriplets: a representation trained with a triplet loss on ranked triplets of mixed-quality "
-    "demos; reward = negative distance to the goal-set embedding.",
-    "xirl_buckets": "XIRL-Buckets: TCC computed only among demos of one quality bucket (demos sorted by return "
-    "into buckets), rewarded by distance to the goal-set embedding.",
-}
-"""One paragraph per benchmark method, for the manifests the sweep writes."""
-
-
 # ---------------------------------------------------------------------------------------------
 # Validation
 
 
 class _Problems:
+    """The problems found so far, each as ``<path in the folder>: <what>``, and the files read (by sha256)."""
+
     def __init__(self, folder: Path) -> None:
         self.folder = folder
         self.items: list[str] = []
+        self.files: dict[str, str] = {}
+        self.refused: set[Path] = set()
 
     def add(self, where: str | Path, what: str) -> None:
         where = Path(where)
@@ -212,14 +173,42 @@ class _Problems:
             pass
         self.items.append(f"{where}: {what}")
 
+    def read(self, path: Path, limit: int, missing: str = "missing") -> bytes | None:
+        """The file's bytes, its sha256 kept in ``files``; None (the problem added) if it cannot be read."""
+        if path in self.refused:
+            return None
+        try:
+            raw = results.read_bytes(path, limit, follow=False)
+        except FileNotFoundError:
+            self.add(path, missing)
+            return None
+        except OSError as err:
+            self.add(path, f"cannot be read ({err.strerror or err})")
+            return None
+        except ResultsError as err:
+            self.add(path, _without(err, path))
+            return None
+        self.files[path.relative_to(self.folder).as_posix()] = hashlib.sha256(raw).hexdigest()
+        return raw
+
+
+def _without(err: Exception, path: Path) -> str:
+    """An error's message without the path it starts with (the problem list names the file)."""
+    return str(err).replace(str(path), "").strip(" :")
+
 
 def _scan(folder: Path, problems: _Problems) -> dict[int, Path]:
     """The seed folders, after refusing anything that is not a plain file or folder of the layout."""
     seeds: dict[int, Path] = {}
+
+    def refuse(path: Path, why: str) -> None:
+        problems.add(path, why)
+        problems.refused.add(path)
+
     for entry in sorted(os.scandir(folder), key=lambda e: e.name):
         path = Path(entry.path)
         if entry.is_symlink():
-            problems.add(path, "is a symbolic link: a submission holds plain files only")
+            refuse(path, "is a symbolic link: a submission holds plain files only")
         elif entry.is_dir(follow_symlinks=False):
             match = SEED_DIR.match(entry.name)
             if not match:
@@ -229,69 +218,88 @@ def _scan(folder: Path, problems: _Problems) -> dict[int, Path]:
             for inner in sorted(os.scandir(path), key=lambda e: e.name):
                 ipath = Path(inner.path)
                 if inner.is_symlink():
-                    problems.add(ipath, "is a symbolic link: a submission holds plain files only")
+                    refuse(ipath, "is a symbolic link: a submission holds plain files only")
                 elif not inner.is_file(follow_symlinks=False):
-                    problems.add(ipath, "not a regular file")
+                    refuse(ipath, "not a regular file")
                 elif inner.name not in (RESULT_FILE, ARTEFACT_FILE):
                     problems.add(ipath, f"unexpected file: a seed folder holds {RESULT_FILE} and {ARTEFACT_FILE}")
         elif not entry.is_file(follow_symlinks=False):
-            problems.add(path, "not a regular file")
+            refuse(path, "not a regular file")
         elif entry.name != MANIFEST_FILE:
             problems.add(path, "unexpected file: a submission holds seed<k>/ folders and manifest.json")
     return seeds
 
 
-def _size_ok(path: Path, limit: int, problems: _Problems) -> bool:
-    size = path.lstat().st_size
-    if size > limit:
-        problems.add(path, f"{size:,} bytes is more than such a file may hold ({limit:,})")
-        return False
-    return True
+def _read_result(path: Path, problems: _Problems) -> Result | None:
+    """The results file, parsed and checked against the current schema; None (the problem added) otherwise."""
+    raw = problems.read(path, MAX_RESULT_BYTES)
+    if raw is None:
+        return None
+    try:
+        data = results.loads(raw, path)
+        version = data.get("schema_version") if isinstance(data, dict) else None
+        if type(version) is not int or version != results.SCHEMA_VERSION:
+            problems.add(path, f"schema_version is {version!r}: a submission's results use the current schema, "
+                               f"{results.SCHEMA_VERSION} (older files are read, but not counted)")  # fmt: skip
+            return None
+        return Result.from_dict(data, str(path))
+    except ResultsError as err:
+        problems.add(path, _without(err, path))
+        return None
 
 
-def read_manifest(path: Path) -> Manifest:
-    """Parse and check a manifest; ``ResultsError`` listing what is wrong."""
-    data = results.parse_json(path, MAX_MANIFEST_BYTES)
-    wrong: list[str] = []
-    if not isinstance(data, dict):
-        raise ResultsError(f"{path}: a manifest is a JSON object, got {type(data).__name__}")
-    missing = [k for k in MANIFEST_KEYS if k not in data]
-    extra = sorted(set(data) - set(MANIFEST_KEYS))
-    if missing:
-        wrong.append(f"missing keys {missing}")
-    if extra:
-        wrong.append(f"unknown keys {extra}")
-    if not missing:
-        if data["manifest_version"] != MANIFEST_VERSION or type(data["manifest_version"]) is not int:
-            wrong.append(f"manifest_version must be {MANIFEST_VERSION}, got {data['manifest_version']!r}")
-        if not isinstance(data["method"], str) or not results.NAME_PATTERN.match(data["method"]):
-            wrong.append(f"method must be a name of letters, digits and _ . + -, got {data['method']!r}")
-        for key, limit in (("description", MAX_DESCRIPTION), ("code_url", 500), ("command", 2000)):
-            value = data[key]
-            if not isinstance(value, str) or not value.strip() or len(value) > limit:
-                wrong.append(f"{key} must be a non-empty string of at most {limit} characters")
-        if isinstance(data["command"], str) and "{seed}" not in data["command"]:
-            wrong.append("command must show where the seed goes, as {seed}")
-        mf = data["method_file"]
-        if not (isinstance(mf, dict) and set(mf) == {"path", "sha256"} and isinstance(mf["path"], str)
-                and isinstance(mf["sha256"], str) and results.SHA256_PATTERN.match(mf["sha256"])):  # fmt: skip
-            wrong.append("method_file must be {path: str, sha256: 64 lowercase hex digits}")
-    if wrong:
-        raise ResultsError(f"{path}: " + "; ".join(wrong))
-    return Manifest(
-        method=data["method"], description=data["description"], code_url=data["code_url"],
-        method_file=dict(data["method_file"]), command=data["command"],
-    )  # fmt: skip
+def _shipped_sha256(file: str) -> str | None:
+    """The sha256 of a file of the mqme-bench checkout this package runs from; None without one."""
+    root = results.package_checkout()
+    try:
+        return None if root is None else hashlib.sha256((root / file).read_bytes()).hexdigest()
+    except OSError:
+        return None
 
 
-def _expected_steps(config: Mapping[str, Any], method: str) -> list[int]:
+def _check_reference(manifest: Manifest, path: Path, problems: _Problems) -> None:
+    """A reference row (``REFERENCE_METHOD_FILES``) comes from the shipped method file, by path and sha256."""
+    file = REFERENCE_METHOD_FILES.get(manifest.method)
+    if file is None:
+        return
+    shipped = _shipped_sha256(file)
+    if manifest.method_file != {"path": file, "sha256": shipped}:
+        where = f"sha256 {shipped[:12]}..." if shipped else "found only in a mqme-bench checkout"
+        made = f"{manifest.method_file['path']} with sha256 {manifest.method_file['sha256'][:12]}..."
+        problems.add(path, f"{manifest.method} is a reference row (the 0 or 100 of its group's normalised scores): "
+                           f"it is made only by the shipped {file} ({where}), not by {made}")  # fmt: skip
+
+
+def _check_config(result: Result, path: Path, problems: _Problems) -> None:
+    """The config is a protocol config, and its name is what ``protocol.named_config`` gives its fields."""
+    from mqme_bench.protocol import CONFIGS, ProtocolConfig, named_config
+
+    name = str(result.config["name"])
+    base = name.removesuffix("-custom")
+    if base not in CONFIGS:
+        problems.add(path, f"config.name {name!r} names no protocol config ({', '.join(CONFIGS)}, or <name>-custom)")
+        return
+    try:
+        config = ProtocolConfig.from_dict(result.config)
+    except (ValueError, TypeError) as err:
+        problems.add(path, f"config is not a protocol config: {err}")
+        return
+    named = named_config(config, base, result.embodiment).name
+    if named != name:
+        problems.add(path, f"config.name is {name!r}, but its fields make it {named!r}: the name of a config "
+                           "is what protocol.named_config gives its fields")  # fmt: skip
+
+
+def _expected_steps(config: Mapping[str, Any], method: str) -> range:
+    """The evaluation steps a config asks for (bounded: ``results`` refuses a config asking for too many)."""
     if method == "random" or config.get("total_steps") is None:
-        return [0]
-    every, total = int(config["eval_every"]), int(config["total_steps"])
-    return list(range(0, total + 1, every))
+        return range(1)
+    return range(0, int(config["total_steps"]) + 1, int(config["eval_every"]))
 
 
 def _check_result(result: Result, seed: int, path: Path, manifest: Manifest | None, problems: _Problems) -> None:
+    from mqme_bench.sweep import method_spec
+
     if result.seed != seed:
         problems.add(path, f"seed is {result.seed} but the file is in seed{seed}/")
     if result.status != "finished" or result.stage != "rl":
@@ -303,17 +311,23 @@ def _check_result(result: Result, seed: int, path: Path, manifest: Manifest | No
         if result.method_file is not None and result.method_file.sha256 != manifest.method_file["sha256"]:
             problems.add(path, f"produced by a method file with sha256 {result.method_file.sha256[:12]}..., "
                                f"not the manifest's {manifest.method_file['sha256'][:12]}...")  # fmt: skip
+    _check_config(result, path, problems)
+    kind = method_spec(result.method).reward
+    if result.reward.kind != kind:
+        problems.add(path, f"reward.kind is {result.reward.kind!r}, but a {result.method} reward is {kind!r} "
+                           "(gt_sac alone trains on the ground truth, random alone has none)")  # fmt: skip
     steps = [p.step for p in result.curve]
     want = _expected_steps(result.config, result.method)
-    if steps != want:
+    if len(steps) != len(want) or any(a != b for a, b in zip(steps, want)):
         problems.add(path, f"curve has evaluations at steps {_span(steps)}; the config asks for {_span(want)}")
     final = result.final
     if final is not None and result.curve and final != result.curve[-1]:
         problems.add(path, "final does not equal the curve's last point")
     held_out = result.embodiment
     for i, labels in enumerate(result.labels):
-        if labels.count == 0:
-            continue
+        if result.reward.kind == "learned" and labels.count < 1:
+            problems.add(path, f"labels[{i}] ({labels.type}) has count {labels.count}: a learned reward lists the "
+                               "labels it consumed, each kind with count > 0")  # fmt: skip
         used = labels.params.get("embodiments")
         if not isinstance(used, list):
             problems.add(path, f"labels[{i}] ({labels.type}) does not say which embodiments it came from "
@@ -352,18 +366,19 @@ def _check_artefact(result: Result, folder: Path, rescore: bool, problems: _Prob
 
     path = folder / ARTEFACT_FILE
     if result.reward.kind != "learned":
-        if path.exists():
+        if os.path.lexists(path):
             problems.add(path, f"a {result.reward.kind} reward has no artefact")
         return
-    if not path.is_file():
-        problems.add(path, "missing: a learned reward's artefact is part of its submission")
-        return
-    if not _size_ok(path, MAX_ARTEFACT_BYTES, problems):
+    raw = problems.read(path, MAX_ARTEFACT_BYTES, "missing: a learned reward's artefact is part of its submission")
+    if raw is None:
         return
     try:
         reward = load_reward(path)
     except ArtefactError as err:
-        problems.add(path, str(err).removeprefix(f"{path}: "))
+        problems.add(path, _without(err, path))
+        return
+    if reward.sha256 != hashlib.sha256(raw).hexdigest():
+        problems.add(path, "changed while it was being validated: validate the folder again")
         return
     if reward.sha256 != result.reward.artefact_sha256:
         problems.add(path, f"sha256 {reward.sha256[:12]}... is not the artefact {RESULT_FILE} names "
@@ -389,35 +404,33 @@ def validate(folder: str | os.PathLike, *, rescore: bool = True, seeds: int = SE
     """Check a submission folder (see the module docstring); the parsed ``Submission`` or ``SubmissionError``.
 
     ``rescore`` recomputes each artefact's reward metrics (seconds per seed); ``seeds`` is how
-    many seeds must be there (``SEEDS``; fewer only for work in progress, never on the leaderboard).
+    many seeds must be there (``SEEDS``; fewer only for work in progress, never on the
+    leaderboard, and then still among ``0 .. SEEDS - 1``).
     """
-    folder = Path(folder)
+    given = Path(folder)
+    if given.is_symlink() or not given.is_dir():
+        raise SubmissionError(given, [f"{given}: not a folder (a submission is a folder, not a link or a file)"])
+    folder = given.resolve()  # "." and "x/seed0/.." are named by the folder they are
     problems = _Problems(folder)
-    if folder.is_symlink() or not folder.is_dir():
-        raise SubmissionError(folder, [f"{folder}: not a folder (a submission is a folder, not a link or a file)"])
     seed_dirs = _scan(folder, problems)
     manifest = None
     manifest_path = folder / MANIFEST_FILE
-    if not manifest_path.is_file() or manifest_path.is_symlink():
-        problems.add(manifest_path, "missing: a submission names its method and code in manifest.json")
-    else:
+    raw = problems.read(manifest_path, MAX_MANIFEST_BYTES, "missing: a submission names its method and code in it")
+    if raw is not None:
         try:
-            manifest = read_manifest(manifest_path)
+            manifest = manifest_from(results.loads(raw, manifest_path), manifest_path)
         except ResultsError as err:
-            problems.add(manifest_path, str(err).removeprefix(f"{manifest_path}: "))
+            problems.add(manifest_path, _without(err, manifest_path))
+    if manifest is not None:
+        _check_reference(manifest, manifest_path, problems)
     found: dict[int, Result] = {}
     where: dict[int, Path] = {}
     for seed, seed_dir in sorted(seed_dirs.items()):
+        if seed >= SEEDS:
+            problems.add(seed_dir, f"a submission holds the seeds 0-{SEEDS - 1} (picking seeds is not allowed)")
         path = seed_dir / RESULT_FILE
-        if path.is_symlink() or not path.is_file():
-            problems.add(path, "missing")
-            continue
-        if not _size_ok(path, MAX_RESULT_BYTES, problems):
-            continue
-        try:
-            result = results.read_result(path)
-        except ResultsError as err:
-            problems.add(path, str(err).replace(str(path), "").strip(" :"))
+        result = _read_result(path, problems)
+        if result is None:
             continue
         _check_result(result, seed, path, manifest, problems)
         if result.seed in where and result.seed != seed:
@@ -429,42 +442,69 @@ def validate(folder: str | os.PathLike, *, rescore: bool = True, seeds: int = SE
     if len(seed_dirs) != seeds or len(distinct) != len(seed_dirs):
         problems.add(folder, f"holds {len(distinct)} distinct seeds in {len(seed_dirs)} seed folders; "
                              f"a submission has {seeds} distinct seeds")  # fmt: skip
+    mixed = False
     for what, key in (("protocol configs", lambda r: json.dumps(r.config, sort_keys=True)),
                       ("held-out embodiments", lambda r: r.embodiment),
                       ("sets of dataset versions", lambda r: json.dumps(sorted((d.id, d.role) for d in r.datasets))),
+                      ("reward kinds", lambda r: r.reward.kind),
                       ("methods", lambda r: r.method)):  # fmt: skip
         values = {key(r) for r in found.values()}
         if len(values) > 1:
+            mixed = True
             by_seed = ", ".join(f"seed{s}: {_short(key(r))}" for s, r in sorted(found.items()))
             problems.add(folder, f"mixes {len(values)} {what} ({by_seed}); a submission holds one")
+    if found and not mixed:
+        first = found[min(found)]
+        name = folder_name(first.method, first.embodiment, str(first.config["name"]))
+        if folder.name != name:
+            problems.add(folder, f"the folder is named {folder.name!r} but holds {name}: a submission's folder is "
+                                 "named <method>__<embodiment>__<config> of its results")  # fmt: skip
     if problems.items:
-        raise SubmissionError(folder, problems.items)
+        raise SubmissionError(given, problems.items)
     assert manifest is not None
-    return Submission(folder, manifest, {r.seed: r for r in found.values()})
+    return Submission(folder, manifest, {r.seed: r for r in found.values()}, problems.files)
 
 
 def _short(value: str) -> str:
     return value if len(value) <= 60 else value[:57] + "..."
 
 
-def pack(folder: str | os.PathLike, out: str | os.PathLike | None = None, *, rescore: bool = True) -> Path:
-    """Validate ``folder`` and pack it as ``<name>.tar.gz`` (deterministic: sorted, no owners, fixed times)."""
-    submission = validate(folder, rescore=rescore)
-    folder = submission.folder
-    out = Path(out) if out is not None else folder.parent / f"{folder.name}.tar.gz"
-    files = sorted(p for p in folder.rglob("*") if p.is_file())
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    os.close(fd)
+def _archive_temp(out: Path, folder: Path) -> Path:
+    """A temporary file beside ``out`` (proof that it can be written), made before any validation starts."""
+    if out.is_dir():
+        raise ValueError(f"the archive {out} is a folder: name a file, e.g. {out / (folder.name + '.tar.gz')}")
+    if out.resolve().is_relative_to(folder):
+        raise ValueError(f"the archive {out} would be inside the submission {folder}: write it beside the folder")
     try:
-        import gzip
+        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    except OSError as err:
+        raise ValueError(f"cannot write the archive {out}: {err.strerror or err}") from err
+    os.close(fd)
+    return Path(tmp)
 
+
+def pack(folder: str | os.PathLike, out: str | os.PathLike | None = None, *, rescore: bool = True) -> Path:
+    """Validate ``folder`` and pack exactly the bytes validated as ``<name>.tar.gz`` beside it (or at ``out``).
+
+    The archive is deterministic (sorted, no owners, fixed times) and its members are named
+    ``<folder name>/<path>`` by the folder's resolved name. ``out`` is checked first (a folder,
+    a place that cannot be written, or a path inside the submission is a ``ValueError`` before
+    any validation); a file that changes after it was validated is a ``ValueError`` too.
+    """
+    source = Path(folder).resolve()
+    out = Path(out) if out is not None else source.parent / f"{source.name}.tar.gz"
+    tmp = _archive_temp(out, source)
+    try:
+        submission = validate(folder, rescore=rescore)
         with open(tmp, "wb") as raw, gzip.GzipFile(filename="", fileobj=raw, mode="wb", mtime=0) as gz, \
                 tarfile.open(fileobj=gz, mode="w", format=tarfile.PAX_FORMAT) as tar:  # fmt: skip
-            for path in files:
-                info = tarfile.TarInfo(f"{folder.name}/{path.relative_to(folder).as_posix()}")
-                info.size, info.mtime, info.mode = path.stat().st_size, 0, 0o644
-                with open(path, "rb") as f:
-                    tar.addfile(info, f)
+            for rel, digest in sorted(submission.files.items()):
+                data = results.read_bytes(submission.folder / rel, MAX_ARTEFACT_BYTES, follow=False)
+                if hashlib.sha256(data).hexdigest() != digest:
+                    raise ValueError(f"{submission.folder / rel} changed after it was validated: pack it again")
+                info = tarfile.TarInfo(f"{submission.folder.name}/{rel}")
+                info.size, info.mtime, info.mode = len(data), 0, 0o644
+                tar.addfile(info, io.BytesIO(data))
         os.chmod(tmp, 0o666 & ~results.current_umask())
         os.replace(tmp, out)
     finally:
@@ -474,7 +514,7 @@ def pack(folder: str | os.PathLike, out: str | os.PathLike | None = None, *, res
 
 
 def discover(root: str | os.PathLike = SUBMISSIONS_DIR) -> list[Path]:
-    """The submission folders under ``root`` (every folder holding a manifest.json), sorted."""
+    """The submission folders under ``root`` (every folder that is not a link), sorted."""
     root = Path(root)
     if not root.is_dir():
         return []

@@ -1,0 +1,170 @@
+"""The leaderboard's plots: one style per method, and each group's learning curves, final scores, P(improvement), tau.
+
+Every method keeps one ``Style`` (colour, line style, marker) in every plot and every rebuild,
+so a reader tells methods apart by the line as well as the colour: the colours are Okabe and
+Ito's colour-blind-safe palette (2008) without its black, seven colours against four line
+styles and eight markers, so no two of the first 28 methods look alike (``method_styles``).
+A group whose ranked rows have no learned reward gets no tau plot (``plot_kinds``).
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Final
+
+import numpy as np
+
+from mqme_bench.leaderboard import stats
+from mqme_bench.sweep import METHODS
+
+if TYPE_CHECKING:
+    from mqme_bench.leaderboard.build import Group
+
+PLOT_KINDS: Final = ("curves", "final", "improvement", "tau")
+OKABE_ITO: Final = (
+    (0.0, 0.447, 0.698),  # blue
+    (0.902, 0.624, 0.0),  # orange
+    (0.0, 0.620, 0.451),  # bluish green
+    (0.835, 0.369, 0.0),  # vermillion
+    (0.800, 0.475, 0.655),  # reddish purple
+    (0.337, 0.706, 0.914),  # sky blue
+    (0.941, 0.894, 0.259),  # yellow
+)
+"""Okabe and Ito's palette, black left out (the IQM marks are black); ground-truth SAC takes the blue."""
+LINE_STYLES: Final = ("-", "--", ":", "-.")
+MARKERS: Final = ("o", "s", "^", "D", "v", "P", "X", "*")
+RANDOM_GREY: Final = (0.5, 0.5, 0.5)
+
+
+@dataclass(frozen=True)
+class Style:
+    """How a method is drawn: an RGB ``color`` (floats in [0, 1]), a matplotlib ``linestyle`` and ``marker``."""
+
+    color: tuple[float, float, float]
+    linestyle: str
+    marker: str
+
+
+def method_styles(methods: Iterable[str]) -> dict[str, Style]:
+    """One ``Style`` per method, the same in every plot of the leaderboard and in every rebuild.
+
+    The random policy is grey and dashed; the shipped methods take the styles in ``sweep.METHODS``
+    order (ground-truth SAC blue and solid, XIRL orange and dashed, XIRL-Mixed green and dotted,
+    ...), so their styles do not change as rows are added; methods of one's own follow in name
+    order. Method ``i`` has colour ``i mod 7``, line style ``i mod 4`` and marker ``i mod 8``.
+    """
+    names = sorted(set(methods))
+    shipped = [m for m in METHODS if m != "random"]
+    order = shipped + [m for m in names if m not in METHODS]
+    styles = {
+        m: Style(OKABE_ITO[i % len(OKABE_ITO)], LINE_STYLES[i % len(LINE_STYLES)], MARKERS[i % len(MARKERS)])
+        for i, m in enumerate(order)
+    }
+    styles["random"] = Style(RANDOM_GREY, "--", "x")
+    return {m: styles[m] for m in names}
+
+
+def plot_kinds(group: Group) -> tuple[str, ...]:
+    """The group's plots: all of ``PLOT_KINDS``, less ``tau`` when no ranked row has a reward scored by tau."""
+    scored = any(row.metric("kendall_tau") is not None for row in group.ranked)
+    return tuple(k for k in PLOT_KINDS if k != "tau" or scored)
+
+
+def _figure_bytes(fig) -> bytes:
+    import matplotlib.pyplot as plt
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100, metadata={"Software": None})
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def plot_group(group: Group, styles: dict[str, Style], seeds: int) -> dict[str, bytes]:
+    """The group's plots (``plot_kinds``) as PNG bytes, by kind; ranked rows only, drawn in ``styles``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = group.ranked
+    title = f"held-out {group.embodiment}, {group.config} config, {seeds} seeds"
+    out = {"curves": _curves(plt, rows, styles, title), "final": _finals(plt, rows, styles, title)}
+    out["improvement"] = _improvement(plt, rows, title)
+    if "tau" in plot_kinds(group):
+        out["tau"] = _tau(plt, rows, styles, title)
+    return out
+
+
+def _curves(plt, rows: Sequence, styles: dict[str, Style], title: str) -> bytes:
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for row in rows:
+        style = styles[row.method]
+        curves = [r.curve for r in row.results]
+        steps = [p.step for p in curves[0]]
+        scores = np.array([[p.eval_score for p in c] for c in curves])
+        mean = scores.mean(0)
+        se = scores.std(0, ddof=1) / np.sqrt(len(scores)) if len(scores) > 1 else np.zeros_like(mean)
+        if len(steps) == 1:  # the random policy: one evaluation, drawn as a level
+            ax.axhline(mean[0], color=style.color, ls=style.linestyle, lw=1.4, label=row.method)
+            continue
+        ax.plot(steps, mean, color=style.color, ls=style.linestyle, lw=2, label=row.method)
+        ax.fill_between(steps, mean - se, mean + se, color=style.color, alpha=0.15, lw=0)
+    ax.set(xlabel="environment steps", ylabel="eval_score (fraction of blocks in the goal)", title=title)
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", ncol=2, handlelength=3)
+    fig.tight_layout()
+    return _figure_bytes(fig)
+
+
+def _finals(plt, rows: Sequence, styles: dict[str, Style], title: str) -> bytes:
+    fig, ax = plt.subplots(figsize=(7, 0.45 * len(rows) + 1.4))
+    order = sorted(rows, key=lambda r: stats.iqm(r.finals))
+    for i, row in enumerate(order):
+        style = styles[row.method]
+        lo, hi = stats.bootstrap_ci(row.finals)
+        ax.plot([lo, hi], [i, i], color=style.color, lw=6, alpha=0.5, solid_capstyle="butt")
+        ax.plot(stats.iqm(row.finals), i, "|", color="black", ms=14, mew=2)
+        ax.plot(row.finals, [i] * len(row.finals), style.marker, color=style.color, ms=5, mfc="none")
+    ax.set_yticks(range(len(order)), [r.method for r in order])
+    ax.set(xlabel="final eval_score: IQM (bar), 95 % stratified-bootstrap CI (band), seeds (markers)", title=title)
+    ax.grid(axis="x", alpha=0.3)
+    fig.tight_layout()
+    return _figure_bytes(fig)
+
+
+def _improvement(plt, rows: Sequence, title: str) -> bytes:
+    n = len(rows)
+    fig, ax = plt.subplots(figsize=(0.6 * n + 2.8, 0.5 * n + 2))
+    matrix = np.array([[stats.probability_of_improvement(a.finals, b.finals) for b in rows] for a in rows])
+    ax.imshow(matrix, cmap="RdBu", vmin=0, vmax=1)
+    for i in range(n):
+        for j in range(n):
+            if i != j:
+                dark = abs(matrix[i, j] - 0.5) > 0.3
+                ax.text(j, i, f"{matrix[i, j]:.2f}", ha="center", va="center", fontsize=7,
+                        color="white" if dark else "black")  # fmt: skip
+    names = [r.method for r in rows]
+    ax.set_xticks(range(n), names, rotation=45, ha="right", fontsize=8)
+    ax.set_yticks(range(n), names, fontsize=8)
+    ax.set_title(f"P(row > column), final eval_score\n{title}", fontsize=9)
+    fig.tight_layout()
+    return _figure_bytes(fig)
+
+
+def _tau(plt, rows: Sequence, styles: dict[str, Style], title: str) -> bytes:
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    for row in rows:
+        tau = row.metric("kendall_tau")
+        if tau is None:
+            continue
+        style = styles[row.method]
+        ax.plot(tau, row.finals, style.marker, color=style.color, ms=4, alpha=0.5)
+        ax.plot(tau.mean(), row.finals.mean(), style.marker, color=style.color, ms=9, mec="black", label=row.method)
+    ax.set(xlabel="Kendall's tau of the reward on the held-out test demos", ylabel="final eval_score", title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _figure_bytes(fig)
