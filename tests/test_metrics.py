@@ -252,15 +252,12 @@ def test_counting_pairs_gives_exactly_the_values_of_listing_them_on_data_with_ti
         assert kendall_tau(x, y) == tau and pairwise_accuracy(x, y) == accuracy  # bit for bit, not approximately
 
 
-def test_kendall_tau_and_pairwise_accuracy_of_20000_episodes_take_well_under_a_second():
-    import time
-
+def test_kendall_tau_and_pairwise_accuracy_of_20000_episodes_agree_with_scipy():
+    """At a size where listing the 2e8 pairs took 18 s and several GB (its speed: benchmarks/test_metrics_speed.py)."""
     rng = np.random.default_rng(0)
     truth = rng.integers(0, 301, 20_000) / 3.0  # returns of 0-100 steps in thirds: many ties
     pred = truth + rng.normal(0, 5, truth.size)
-    start = time.perf_counter()
     tau, (accuracy, n) = kendall_tau(truth, pred), pairwise_accuracy(truth, pred)
-    assert time.perf_counter() - start < 2.0  # listing the 2e8 pairs took 18 s and several GB
     assert 0.5 < tau < 1 and 0.5 < accuracy < 1 and n < 20_000 * 19_999 // 2
     stats = pytest.importorskip("scipy.stats")
     assert tau == pytest.approx(stats.kendalltau(truth, pred).statistic, abs=1e-12)
