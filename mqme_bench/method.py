@@ -17,26 +17,42 @@ Everything else comes from here::
 
 ``parse_args`` reads ``--config`` and ``--embodiment`` first, then lets tyro parse everything
 with that preset as the defaults (``--help`` shows them): ``--config paper`` selects the
-protocol config of the same name and the method's ``paper`` overrides. A protocol config that
-differs from its preset in any field is recorded as ``<name>-custom``. A bad value of a shared
+protocol config of the same name and the method's ``paper`` overrides; ``--config smoke`` the
+tiny ``protocol.SMOKE`` and ``SMOKE_METHOD_ARGS`` (a few iterations, a few labels) for the
+method's fields of those names, then the method's own ``smoke`` overrides. Flags given on the
+command line beat every preset. A protocol config that differs from its preset in any field is
+recorded as ``<name>-custom``. A bad value of a shared
 flag (``--seed 5000``, ``--exp-name ""``) gets tyro's error and exit status 2, as any bad flag.
 Progress bars are drawn only when stderr is a terminal, unless asked (``--progress``, or the
 environment variable ``MQME_PROGRESS=1``): ``parse_args`` settles ``run.progress`` before the
 method file reads it.
 
-Stages share one reward per seed, in one run folder (``runs/<method>__<embodiment>__<config>__seed<k>``
-by default):
+Stages share one reward per seed. A reward belongs to the method's reward settings, not to
+SAC's, so its folder is keyed on the ``--config`` preset whatever the ``--protocol.*`` flags
+say, and the RL stage's on the protocol config's recorded name (``run_dir``, ``reward_dir``)::
+
+    runs/<method>__<embodiment>__<preset>__seed<k>/         reward.onnx, reward.json (and an unchanged
+                                                           preset's result.json, model.zip, tb/)
+    runs/<method>__<embodiment>__<preset>-custom__seed<k>/  result.json, model.zip, tb/ of a run with
+                                                           --protocol.* flags, trained on the reward above
+
+``--out-dir DIR`` puts both stages in ``DIR``.
 
 * ``reward``: seed, ``learn_reward``, save the reward artefact (``reward.onnx``), score the
-  *saved* artefact on the held-out test demos, write the reward-only result ``reward.json``;
-* ``rl``: SAC on the held-out embodiment with that artefact (``protocol.run``, ``result.json``);
-  ``ValueError`` if the folder holds no learned reward;
-* ``all`` (default): ``reward`` unless the folder already holds a finished one, then ``rl``.
+  *saved* artefact on the held-out test demos, write the reward-only result ``reward.json``
+  (its ``config`` is the preset's: SAC's settings play no part in learning a reward);
+* ``rl``: SAC on the held-out embodiment with that artefact (``protocol.run``, ``result.json``).
+  ``ValueError`` if the reward folder holds no learned reward (naming any folder that holds a
+  matching one), or one learned for another run: its ``reward.json`` must record the same
+  method, held-out embodiment, seed, preset (``quick`` and ``quick-custom`` are both ``quick``)
+  and method arguments;
+* ``all`` (default): ``reward`` unless the reward folder already holds a finished one, then ``rl``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import random
 import sys
@@ -57,17 +73,19 @@ from mqme_bench.data.splits import test_demos
 from mqme_bench.envs.embodiments import EMBODIMENTS, get_embodiment
 from mqme_bench.metrics import ground_truth_metrics, reward_metrics
 from mqme_bench.results import DatasetUsed, LabelsUsed, Result, RewardInfo
-from mqme_bench.rewards import ArtefactError, load_reward, save_reward
+from mqme_bench.rewards import ArtefactError, LoadedReward, load_reward, save_reward
 
 __all__ = [
     "ARTEFACT_FILE",
     "REWARD_RESULT_FILE",
+    "SMOKE_METHOD_ARGS",
     "LearnedReward",
     "Run",
     "RunArgs",
     "Stage",
     "main",
     "parse_args",
+    "reward_dir",
     "run_dir",
     "run_method",
 ]
@@ -75,6 +93,9 @@ __all__ = [
 ARTEFACT_FILE: Final = "reward.onnx"
 REWARD_RESULT_FILE: Final = "reward.json"
 Stage = Literal["all", "reward", "rl"]
+SMOKE_METHOD_ARGS: Final = {"iterations": 3, "n_pairs": 50}
+"""``--config smoke``'s reward learning: each of these fields a method's ``Args`` has takes this value
+(gradient steps, preference labels), as the tests' tiny runs do; a method's ``smoke`` overrides add its own."""
 EmbodimentName = Literal["gripper", "shortstick", "mediumstick", "longstick"]
 A = TypeVar("A")
 
@@ -87,8 +108,8 @@ class RunArgs:
     """the method's name in results and run folders: letters, digits and _ . + - (default: the method file's name)"""
     seed: int = 0
     """run seed in [0, 1000): reward learning, network init, exploration, replay sampling, training layouts"""
-    config: Literal["quick", "paper"] = "quick"
-    """`quick`: CPU-sized (reward learning 2-4.5 min per seed, measured on a 2-core CPU; SAC 50k steps about 16 min); `paper`: ResNet18 at 112 px and the paper's SAC, a GPU job"""  # noqa: E501
+    config: Literal["quick", "paper", "smoke"] = "quick"
+    """`quick`: CPU-sized (reward learning 2-4.5 min per seed, measured on a 2-core CPU; SAC 50k steps about 16 min); `paper`: ResNet18 at 112 px and the paper's SAC, a GPU job; `smoke`: does the method run end to end (3 iterations, 100 SAC steps, about a minute; scores mean nothing)"""  # noqa: E501
     embodiment: EmbodimentName = "mediumstick"
     """the held-out embodiment: rewards learn from the other three, the policy trains on this one"""
     device: str = "auto"
@@ -96,7 +117,7 @@ class RunArgs:
     torch_threads: int = 1
     """CPU threads for torch and the renderer: 1 ran fastest with one run per core on a 2-core CPU"""
     out_dir: Path | None = None
-    """run folder (default `runs/<exp_name>__<embodiment>__<config>__seed<seed>`): no timestamp, so a rerun resumes"""
+    """folder of both stages (default `runs/<exp_name>__<embodiment>__<config>__seed<seed>`, the reward's keyed on --config, SAC's on its config's name, `<config>-custom` after --protocol.* flags): no timestamp, so a rerun resumes"""  # noqa: E501
     overwrite: bool = False
     """relearn the reward and replace finished results in `out_dir` (and discard its checkpoints)"""
     progress: bool = True
@@ -164,11 +185,19 @@ def _preset_flags(argv: Sequence[str]) -> tuple[str, str]:
     return values["--config"], values["--embodiment"]
 
 
-def parse_args(args_type: type[A], *, paper: Mapping[str, Any] | None = None, argv: Sequence[str] | None = None) -> A:
+def parse_args(
+    args_type: type[A],
+    *,
+    paper: Mapping[str, Any] | None = None,
+    smoke: Mapping[str, Any] | None = None,
+    argv: Sequence[str] | None = None,
+) -> A:
     """Parse a method's ``Args`` from the command line, defaults taken from the ``--config`` preset.
 
     ``args_type`` has fields ``run: Run`` and ``protocol: ProtocolConfig`` plus the method's own;
-    ``paper`` overrides the method's own defaults under ``--config paper``. The protocol config
+    ``paper`` overrides the method's own defaults under ``--config paper``; under ``--config smoke``
+    ``SMOKE_METHOD_ARGS`` does for the fields it names that ``args_type`` has, then ``smoke``
+    (``TypeError`` if either mapping names a field ``args_type`` lacks). The protocol config
     comes out named as ``protocol.named_config`` says. A value the config refuses
     (``--protocol.eval-every 300``) exits with tyro's "Error parsing protocol: <reason>", not a traceback,
     as one ``RunArgs`` refuses does ("Error parsing run: --seed must lie in [0, 1000)"). ``run.progress``
@@ -178,10 +207,7 @@ def parse_args(args_type: type[A], *, paper: Mapping[str, Any] | None = None, ar
     config, embodiment = _preset_flags(argv)
     if config not in protocol.CONFIGS or embodiment not in EMBODIMENTS:
         config, embodiment = "quick", "mediumstick"  # tyro reports the bad choice itself
-    own = dict(paper or {}) if config == "paper" else {}
-    unknown = sorted(set(own) - {f.name for f in dataclasses.fields(args_type)})  # type: ignore[arg-type]
-    if unknown:
-        raise TypeError(f"paper overrides name no field of {args_type.__name__}: {unknown}")
+    own = _preset_method_args(args_type, config, paper or {}, smoke or {})
     default = args_type(  # type: ignore[call-arg]
         run=RunArgs(config=config, embodiment=embodiment),  # type: ignore[arg-type]
         protocol=protocol.config_for(config, embodiment),
@@ -194,6 +220,22 @@ def parse_args(args_type: type[A], *, paper: Mapping[str, Any] | None = None, ar
     return args
 
 
+def _preset_method_args(
+    args_type: type, config: str, paper: Mapping[str, Any], smoke: Mapping[str, Any]
+) -> dict[str, Any]:
+    """The method's own defaults that preset ``config`` changes (see ``parse_args``)."""
+    names = {f.name for f in dataclasses.fields(args_type)}
+    for preset, overrides in (("paper", paper), ("smoke", smoke)):
+        unknown = sorted(set(overrides) - names)
+        if unknown:
+            raise TypeError(f"{preset} overrides name no field of {args_type.__name__}: {unknown}")
+    if config == "paper":
+        return dict(paper)
+    if config == "smoke":
+        return {**{k: v for k, v in SMOKE_METHOD_ARGS.items() if k in names}, **smoke}
+    return {}
+
+
 def method_args(args: Any) -> dict[str, Any]:
     """A method's own arguments: its ``Args`` without ``run``, ``protocol`` and ``stage``, as JSON data."""
     skip = {"run", "protocol", "stage"}
@@ -201,9 +243,21 @@ def method_args(args: Any) -> dict[str, Any]:
 
 
 def run_dir(run: RunArgs, method: str, config: protocol.ProtocolConfig) -> Path:
-    """The run folder: ``run.out_dir`` or ``runs/<method>__<embodiment>__<config name>__seed<seed>``."""
-    name = f"{method}__{get_embodiment(run.embodiment).name}__{config.name}__seed{run.seed}"
-    return run.out_dir if run.out_dir is not None else Path("runs") / name
+    """The RL stage's folder: ``run.out_dir`` or ``runs/<method>__<embodiment>__<config name>__seed<seed>``."""
+    return run.out_dir if run.out_dir is not None else _default_dir(run, method, config.name)
+
+
+def reward_dir(run: RunArgs, method: str) -> Path:
+    """The reward's folder: ``run.out_dir`` or ``runs/<method>__<embodiment>__<run.config>__seed<seed>``.
+
+    Keyed on the preset, not on the protocol config's name: ``--protocol.*`` flags change SAC, not
+    the reward, so every RL run of a preset trains on the one reward learned for it.
+    """
+    return run.out_dir if run.out_dir is not None else _default_dir(run, method, run.config)
+
+
+def _default_dir(run: RunArgs, method: str, config: str) -> Path:
+    return Path("runs") / f"{method}__{get_embodiment(run.embodiment).name}__{config}__seed{run.seed}"
 
 
 def _seed_everything(run: RunArgs) -> str:
@@ -245,7 +299,7 @@ def run_method(
     if not results.NAME_PATTERN.match(name):
         raise ValueError(f"--exp-name {name!r} must be letters, digits and _ . + - (it names files)")
     stage = getattr(args, "stage", "rl")
-    out = run_dir(run, name, config)
+    out, rewards = run_dir(run, name, config), reward_dir(run, name)
     device = _seed_everything(run)
     provenance = {"method_file": results.method_file_info(file), "method_args": method_args(args)}
     sac = {
@@ -262,18 +316,12 @@ def run_method(
     }
     if learn_reward is None:
         return protocol.run(name, None, **sac)
-    record_path = out / REWARD_RESULT_FILE
-    learned_before = _finished(record_path) and (out / ARTEFACT_FILE).is_file()
+    learned_before = _finished(rewards / REWARD_RESULT_FILE) and (rewards / ARTEFACT_FILE).is_file()
     if stage == "reward" or (stage == "all" and (run.overwrite or not learned_before)):
-        record = _reward_stage(args, name, learn_reward, out, device, provenance)
+        record = _reward_stage(args, name, learn_reward, rewards, device, provenance)
         if stage == "reward":
             return record
-    if not (out / ARTEFACT_FILE).is_file() or not record_path.is_file():
-        raise ValueError(f"{out} holds no learned reward ({ARTEFACT_FILE}, {REWARD_RESULT_FILE}): run --stage reward")
-    record = results.read_result(record_path)
-    reward = load_reward(out / ARTEFACT_FILE, threads=run.torch_threads)
-    if reward.sha256 != record.reward.artefact_sha256:
-        raise ArtefactError(f"{out / ARTEFACT_FILE} is not the artefact {REWARD_RESULT_FILE} describes (sha256)")
+    record, reward = _learned_reward(args, name, rewards)
     learned = [d for d in record.datasets if d.role != "test_demos"]
     return protocol.run(name, reward, reward_info=record.reward, datasets=learned, labels=record.labels, **sac)
 
@@ -283,6 +331,65 @@ def _finished(path: Path) -> bool:
         return results.read_result(path).status == "finished"
     except (OSError, results.ResultsError):
         return False
+
+
+def _learned_reward(args: Any, name: str, folder: Path) -> tuple[Result, LoadedReward]:
+    """The reward ``folder`` holds for this run and its record; ``ValueError`` if it holds none, or another run's."""
+    record_path = folder / REWARD_RESULT_FILE
+    if not (folder / ARTEFACT_FILE).is_file() or not record_path.is_file():
+        raise ValueError(_no_reward(args, name, folder))
+    record = results.read_result(record_path)
+    differ = _differences(record, args, name)
+    if differ:
+        raise ValueError(
+            f"{record_path} holds the reward of another run (learned with {'; '.join(differ)}): a reward serves "
+            f"the runs of its method, held-out embodiment, seed, --config preset and method arguments (--protocol.* "
+            f"flags may differ); relearn it (--stage reward --overwrite) or give --out-dir another folder"
+        )
+    reward = load_reward(folder / ARTEFACT_FILE, threads=args.run.torch_threads)
+    if reward.sha256 != record.reward.artefact_sha256:
+        raise ArtefactError(f"{folder / ARTEFACT_FILE} is not the artefact {REWARD_RESULT_FILE} describes (sha256)")
+    return record, reward
+
+
+def _differences(record: Result, args: Any, name: str) -> list[str]:
+    """How a reward record differs from this run: ``"seed 1 (this run: 0)"``, ``"--iterations 3 (this run: 800)"``."""
+    run: RunArgs = args.run
+    want = {"stage": "reward", "method": name, "--embodiment": get_embodiment(run.embodiment).name}
+    want |= {"--seed": run.seed, "--config": run.config}
+    got = {"stage": record.stage, "method": record.method, "--embodiment": record.embodiment, "--seed": record.seed}
+    got["--config"] = str(record.config.get("name", "")).removesuffix("-custom")
+    out = [f"{k} {got[k]!r} (this run: {want[k]!r})" for k in want if got[k] != want[k]]
+    mine = json.loads(json.dumps(results.jsonable(method_args(args)), default=str))
+    for key in sorted(set(mine) | set(record.method_args)):
+        if key not in mine or key not in record.method_args or mine[key] != record.method_args[key]:
+            out.append(f"--{key.replace('_', '-')} {record.method_args.get(key)!r} (this run: {mine.get(key)!r})")
+    return out
+
+
+def _no_reward(args: Any, name: str, folder: Path) -> str:
+    """Why the RL stage cannot start, and the folders that hold a reward it could train on."""
+    run: RunArgs = args.run
+    message = (
+        f"{folder} holds no learned reward ({ARTEFACT_FILE}, {REWARD_RESULT_FILE}): learn it first with --stage "
+        f"reward and the same --config, --embodiment, --seed, method flags and --out-dir (a reward's default folder "
+        f"is keyed on --config, whatever the --protocol.* flags)"
+    )
+    held_out = get_embodiment(run.embodiment).name
+    candidates = {reward_dir(dataclasses.replace(run, out_dir=None), name)}
+    candidates |= set(Path("runs").glob(f"{name}__{held_out}__*__seed{run.seed}"))
+    matching = sorted(str(c) for c in candidates if c != folder and _holds_reward_for(c, args, name))
+    if matching:
+        message += f"; a reward learned for this run is in {', '.join(matching)}: use it with --out-dir {matching[0]}"
+    return message
+
+
+def _holds_reward_for(folder: Path, args: Any, name: str) -> bool:
+    try:
+        record = results.read_result(folder / REWARD_RESULT_FILE)
+    except (OSError, results.ResultsError):
+        return False
+    return (folder / ARTEFACT_FILE).is_file() and not _differences(record, args, name)
 
 
 def _reward_stage(
@@ -325,7 +432,7 @@ def _learn_score_save(
     record = Result(
         method=name,
         stage="reward",
-        config=args.protocol.to_dict(),
+        config=protocol.config_for(run.config, run.embodiment).to_dict(),
         embodiment=held_out,
         seed=run.seed,
         reward=RewardInfo("learned", learned.frame_size, sha, learning_s, int(learned.images)),
@@ -368,17 +475,19 @@ def main(
     *,
     file: str | os.PathLike,
     paper: Mapping[str, Any] | None = None,
+    smoke: Mapping[str, Any] | None = None,
     name: Callable[[A], str] | None = None,
     argv: Sequence[str] | None = None,
 ) -> Result:
-    """A method file's ``__main__``: parse, run the stages, print a one-line summary.
+    """A method file's ``__main__``: parse, run the stages, print a one-line summary and where the results are.
 
+    ``paper`` and ``smoke`` override the method's own defaults under those presets (``parse_args``);
     ``name(args)`` names the method when one file runs several (``xirl`` / ``xirl_mixed``).
     Bad input (arguments, datasets, artefacts, labels that would leak the held-out embodiment,
     a folder holding another run, a device this machine lacks) and disk errors naming their file
     exit with a one-line error and status 1 instead of a traceback.
     """
-    args = parse_args(args_type, paper=paper, argv=argv)
+    args = parse_args(args_type, paper=paper, smoke=smoke, argv=argv)
     default_name = name(args) if name is not None else None
     try:
         result = run_method(args, learn_reward, file=file, name=default_name)  # type: ignore[arg-type]
@@ -391,6 +500,8 @@ def main(
             f"the ground-truth reward on the same demos: Kendall's tau {truth.kendall_tau:.3f}, "
             f"pairwise accuracy {truth.pairwise_accuracy:.3f}"
         )
-    out = run_dir(args.run, result.method, args.protocol)  # type: ignore[attr-defined]
-    print(f"results in {out}")
+    rewards = reward_dir(args.run, result.method)  # type: ignore[attr-defined]
+    out = rewards if result.stage == "reward" else run_dir(args.run, result.method, args.protocol)  # type: ignore[attr-defined]
+    learned_elsewhere = result.reward.kind == "learned" and rewards != out
+    print(f"results in {out}" + (f" (the reward in {rewards})" if learned_elsewhere else ""))
     return result

@@ -1,9 +1,20 @@
-"""The protocol's configurations (``paper``, ``quick``) and its seed constants.
+"""The protocol's configurations (``paper``, ``quick``, ``smoke``) and its seed constants.
 
 ``ProtocolConfig`` holds SAC's and the evaluation's settings; ``config_for`` and ``named_config``
 give a named config for an embodiment and keep a changed one's recorded name honest
-(``<name>-custom``). Training layouts are seeded below ``EVAL_SEED_BASE``, in blocks of
-``SEED_BLOCK`` per run seed (``0 <= seed < MAX_SEED``).
+(``<name>-custom``). The presets:
+
+| name | SAC | evaluation | what for |
+|---|---|---|---|
+| ``paper`` | XIRL's: 1024-unit MLPs, batch 1024, ``PAPER_STEPS`` | 50 episodes / 5,000 steps | the paper (GPU) |
+| ``quick`` | 256-unit MLPs, batch 256, 50,000 steps | 50 episodes / 5,000 steps | the leaderboard (CPU) |
+| ``smoke`` | 16-unit MLPs, batch 16, 100 steps | 2 episodes / 50 steps | does my method run? |
+
+``smoke`` (``SMOKE``) checks the plumbing in about a minute; its scores mean nothing, and its
+results carry the name ``smoke``, so they are never taken for ``quick`` or ``paper`` ones.
+
+Training layouts are seeded below ``EVAL_SEED_BASE``, in blocks of ``SEED_BLOCK`` per run seed
+(``0 <= seed < MAX_SEED``).
 """
 
 from __future__ import annotations
@@ -30,7 +41,7 @@ class ProtocolConfig:
     Steps are environment steps summed over the sub-envs (one step of 4 sub-envs is 4 steps).
 
     Attributes:
-        name: the config's name (``paper``, ``quick``; ``<name>-custom`` once overridden).
+        name: the config's name (``paper``, ``quick``, ``smoke``; ``<name>-custom`` once overridden).
         total_steps: training env steps.
         learning_starts: steps of uniform random actions that fill the replay buffer before the
             first update.
@@ -174,7 +185,24 @@ QUICK: Final = ProtocolConfig(
 """CPU-sized: 256-unit MLPs, batch 256, lr 3e-4, 50k steps. One ground-truth seed on MediumStick took
 17.5 min on a 2-core CPU with one torch thread (two runs at once), eval_score 0.0 -> 0.43 (the README has the curve)."""
 
-CONFIGS: Final = {"paper": PAPER, "quick": QUICK}
+SMOKE: Final = replace(
+    QUICK,
+    name="smoke",
+    total_steps=100,
+    learning_starts=50,
+    buffer_size=1_000,
+    batch_size=16,
+    hidden_sizes=(16, 16),
+    eval_every=50,
+    eval_episodes=2,
+    checkpoint_every=100,
+)
+"""A plumbing check, not a measurement: ``quick`` cut to 100 steps (50 random), 16-unit MLPs, batch 16 and
+2 evaluation episodes at steps 0, 50 and 100, for every embodiment. With a method's reward learning cut
+too (``mqme_bench.method.SMOKE_METHOD_ARGS``), one seed of reward and RL stage takes about a minute on a
+2-core CPU, most of it imports, the ONNX export and scoring the reward on the 400 held-out test demos."""
+
+CONFIGS: Final = {"paper": PAPER, "quick": QUICK, "smoke": SMOKE}
 
 
 def config_for(name: str, embodiment: str = "mediumstick", **overrides: Any) -> ProtocolConfig:
