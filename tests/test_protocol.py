@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import shutil
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +65,29 @@ def test_the_paper_config_is_xirls_sac():
     assert (PAPER.eval_every, PAPER.eval_episodes) == (5_000, 50)
     steps = {e: config_for("paper", e).total_steps for e in ("mediumstick", "longstick", "shortstick", "gripper")}
     assert steps == {"mediumstick": 250_000, "longstick": 75_000, "shortstick": 500_000, "gripper": 500_000}
+
+
+def test_the_quick_config_is_the_cpu_sized_sac_of_the_leaderboard():
+    quick = protocol.QUICK
+    assert (quick.total_steps, quick.learning_starts, quick.buffer_size, quick.batch_size) == (50_000, 2000, 10**6, 256)
+    assert quick.hidden_sizes == (256, 256) and quick.learning_rate == 3e-4 and quick.init_temperature == 0.1
+    assert (quick.tau, quick.target_update_interval, quick.gamma, quick.frame_stack) == (0.005, 2, 0.99, 3)
+    assert (quick.n_envs, quick.gradient_steps, quick.eval_every, quick.eval_episodes) == (1, 1, 5_000, 50)
+    assert quick.checkpoint_every == 10_000
+
+
+def test_the_smoke_config_is_quick_cut_to_a_plumbing_check_on_every_embodiment():
+    smoke = protocol.SMOKE
+    changed = {f.name for f in fields(ProtocolConfig) if getattr(smoke, f.name) != getattr(protocol.QUICK, f.name)}
+    assert changed == {"name", "total_steps", "learning_starts", "buffer_size", "batch_size", "hidden_sizes",
+                       "eval_every", "eval_episodes", "checkpoint_every"}  # fmt: skip
+    assert (smoke.total_steps, smoke.eval_every, smoke.eval_episodes, smoke.hidden_sizes) == (100, 50, 2, (16, 16))
+    for embodiment in ("gripper", "shortstick", "mediumstick", "longstick"):
+        assert config_for("smoke", embodiment) is smoke
+        assert protocol.named_config(replace(smoke, name="x"), "smoke", embodiment).name == "smoke"
+        # run() takes checkpoints at episode boundaries: every embodiment's episode divides checkpoint_every
+        assert smoke.checkpoint_every % protocol.make_env(embodiment).spec.max_episode_steps == 0
+    assert config_for("smoke", total_steps=200).name == "smoke-custom"
 
 
 def test_overriding_a_config_renames_it():
