@@ -69,7 +69,7 @@ import tyro
 from mqme_bench import protocol, results
 from mqme_bench.data.dataset import DatasetError
 from mqme_bench.data.labels import LeakageError
-from mqme_bench.data.splits import test_demos
+from mqme_bench.data.splits import MQME_DATASET, test_demos
 from mqme_bench.envs.embodiments import EMBODIMENTS, get_embodiment
 from mqme_bench.metrics import ground_truth_metrics, reward_metrics
 from mqme_bench.results import DatasetUsed, LabelsUsed, Result, RewardInfo
@@ -323,7 +323,11 @@ def run_method(
             return record
     record, reward = _learned_reward(args, name, rewards)
     learned = [d for d in record.datasets if d.role != "test_demos"]
-    return protocol.run(name, reward, reward_info=record.reward, datasets=learned, labels=record.labels, **sac)
+    # The reward stage scored this very artefact (sha256 checked) on the same test demos: not scored twice.
+    scored = record.reward_metrics if record.dataset("test_demos") == MQME_DATASET else None
+    return protocol.run(
+        name, reward, reward_info=record.reward, datasets=learned, labels=record.labels, reward_metrics=scored, **sac
+    )
 
 
 def _finished(path: Path) -> bool:

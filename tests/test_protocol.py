@@ -13,6 +13,7 @@ import torch
 from mqme_bench import protocol
 from mqme_bench.data.dataset import Episode
 from mqme_bench.envs.render import get_renderer
+from mqme_bench.metrics import reward_metrics
 from mqme_bench.protocol import PAPER, ProtocolConfig, config_for
 from mqme_bench.results import DatasetUsed, LabelsUsed, RewardInfo, read_result
 
@@ -308,11 +309,12 @@ def test_a_checkpoint_of_another_config_is_refused(tmp_path, crashed):
         _run(tmp_path, config=replace(TINY, learning_rate=5e-4))
 
 
-def test_a_learned_reward_run_records_its_reward_metrics_and_provenance(tmp_path):
+def toy_test_demos(n: int) -> list[Episode]:
+    """``n`` LongStick episodes driving up with a little random steering, as test demos of a toy dataset."""
     rng = np.random.default_rng(0)
     env = protocol.make_env("longstick").unwrapped
     episodes = []
-    for k in range(3):
+    for k in range(n):
         _, info = env.reset(seed=k)
         states, rewards = [info["world_state"]], []
         for _ in range(50):
@@ -334,12 +336,20 @@ def test_a_learned_reward_run_records_its_reward_metrics_and_provenance(tmp_path
                 policy="forward",
             )
         )
+    return episodes
+
+
+PROVENANCE = {
+    "reward_info": RewardInfo("learned", SIZE),
+    "datasets": [DatasetUsed("toy-v0", "train")],
+    "labels": [LabelsUsed("preferences", 10, {"labeler": "toy"})],
+}
+
+
+def test_a_learned_reward_run_records_its_reward_metrics_and_provenance(tmp_path):
+    episodes = toy_test_demos(3)
     config = replace(TINY, n_envs=2, gradient_steps=2)
-    provenance = {
-        "reward_info": RewardInfo("learned", SIZE),
-        "datasets": [DatasetUsed("toy-v0", "train")],
-        "labels": [LabelsUsed("preferences", 10, {"labeler": "toy"})],
-    }
+    provenance = PROVENANCE
     with pytest.raises(ValueError, match="must all be of the held-out embodiment"):
         _run(tmp_path, brightness, config=config, test_demos=[replace(e, embodiment="gripper") for e in episodes],
              **provenance)  # fmt: skip
@@ -349,6 +359,16 @@ def test_a_learned_reward_run_records_its_reward_metrics_and_provenance(tmp_path
     assert result.reward_metrics is not None and result.reward_metrics.n_episodes == 3
     assert result.reward_metrics.frame_size == SIZE
     assert read_result(tmp_path / "result.json") == result
+
+
+def test_metrics_already_computed_are_recorded_instead_of_scoring_the_reward_again(tmp_path, monkeypatch):
+    episodes = toy_test_demos(2)
+    scored = reward_metrics(brightness, episodes, size=SIZE)
+    with pytest.raises(ValueError, match="reward_metrics scored 2 episodes at 16 px, not these 3 test demos"):
+        _run(tmp_path, brightness, test_demos=toy_test_demos(3), reward_metrics=scored, **PROVENANCE)
+    monkeypatch.setattr("mqme_bench.protocol.runs.score_reward", None)  # scoring again would fail
+    result = _run(tmp_path, brightness, test_demos=episodes, reward_metrics=scored, **PROVENANCE)
+    assert result.reward_metrics == scored and result.dataset("test_demos") == "toy-v0"
 
 
 def test_a_learned_reward_cannot_run_without_provenance_or_a_frame_size(tmp_path):

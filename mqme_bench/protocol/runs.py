@@ -22,7 +22,8 @@ from mqme_bench import results
 from mqme_bench.data.dataset import Episode
 from mqme_bench.data.splits import test_demos as held_out_test_demos
 from mqme_bench.envs.embodiments import Embodiment, get_embodiment
-from mqme_bench.metrics import RewardFn, reward_frame_size, reward_metrics
+from mqme_bench.metrics import RewardFn, RewardMetrics, reward_frame_size
+from mqme_bench.metrics import reward_metrics as score_reward
 from mqme_bench.protocol.checkpoints import (
     CHECKPOINTS,
     _drop_checkpoints,
@@ -78,6 +79,7 @@ def run(
     datasets: Sequence[DatasetUsed] = (),
     labels: Sequence[LabelsUsed] = (),
     test_demos: Sequence[Episode] | None = None,
+    reward_metrics: RewardMetrics | None = None,
     method_file: MethodFile | None = None,
     method_args: Mapping[str, Any] | None = None,
     device: str = "auto",
@@ -90,9 +92,10 @@ def run(
     """Train SAC on ``embodiment`` with ``reward``, evaluate it with the ground truth, write ``out_dir/result.json``.
 
     A learned reward is first scored on the held-out embodiment's test demos (``reward_metrics``,
-    recorded with the demos' dataset id), and must come with its provenance: the datasets it was
-    learned from and the labels it consumed. The run holds ``out_dir``'s lock (``run_lock``): a
-    second run in the same folder fails at once with ``RuntimeError`` naming the first.
+    recorded with the demos' dataset id; metrics given are recorded as they are), and must come with
+    its provenance: the datasets it was learned from and the labels it consumed. The run holds
+    ``out_dir``'s lock (``run_lock``): a second run in the same folder fails at once with
+    ``RuntimeError`` naming the first.
 
     Args:
         method: the method's name, recorded in the result (e.g. ``"gt_sac"``, ``"xirl"``).
@@ -110,6 +113,9 @@ def run(
         labels: the labels the method consumed (at least one kind for a learned reward).
         test_demos: the episodes the reward is scored on (default: the held-out embodiment's
             test demos, ``mqme_bench.data.test_demos``).
+        reward_metrics: the reward's metrics on ``test_demos`` already computed (the reward stage's,
+            for the same artefact), so the reward is not scored a second time; ``ValueError`` unless
+            they count ``len(test_demos)`` episodes at the reward's frame size.
         method_file: the file that produced the run (``results.method_file_info(__file__)``).
         method_args: the method's own arguments, recorded as they are.
         device: torch device, ``"auto"`` = CUDA if available; ``ValueError`` for one this machine
@@ -130,8 +136,8 @@ def run(
     wandb = _import_wandb() if tracking is not None else None
     datasets = list(datasets)
     if reward is None:
-        if reward_info is not None or datasets or labels or test_demos is not None:
-            raise ValueError("the ground-truth reward takes no reward_info, datasets, labels or test_demos")
+        if reward_info is not None or datasets or labels or test_demos is not None or reward_metrics is not None:
+            raise ValueError("the ground-truth reward takes no reward_info, datasets, labels, test_demos or metrics")
         reward_info = RewardInfo(kind="ground_truth")
     else:
         if reward_info is None:
@@ -146,6 +152,12 @@ def run(
             raise ValueError(f"test_demos must hold at least 2 episodes, got {len(test_demos)}")
         if any(e.embodiment != emb.name for e in test_demos):
             raise ValueError(f"test_demos must all be of the held-out embodiment {emb.name!r}")
+        scored = None if reward_metrics is None else (reward_metrics.n_episodes, reward_metrics.frame_size)
+        if scored is not None and scored != (len(test_demos), reward_info.frame_size):
+            raise ValueError(
+                f"reward_metrics scored {scored[0]} episodes at {scored[1]} px, not these {len(test_demos)} "
+                f"test demos at the reward's {reward_info.frame_size} px"
+            )
         datasets.append(DatasetUsed(test_demos[0].dataset_id, "test_demos"))
     out = Path(out_dir)
     with run_lock(out):  # one run per folder: a second fails at once, naming the first
@@ -167,9 +179,9 @@ def run(
         resumed = _load_checkpoint(ckpt_dir, identity, config, venv, seed, device)
         if resumed is None:
             model = _new_model(config, venv, seed, device)
-            metrics = None
-            if reward is not None:
-                metrics = reward_metrics(reward, test_demos, size=reward_info.frame_size)  # type: ignore[arg-type]
+            metrics = reward_metrics
+            if reward is not None and metrics is None:
+                metrics = score_reward(reward, test_demos, size=reward_info.frame_size)  # type: ignore[arg-type]
             state: dict[str, Any] = {
                 "identity": identity,
                 "curve": [],
