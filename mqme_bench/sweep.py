@@ -231,34 +231,45 @@ def run_cell(cell: Cell, repo: str, runs: str, retries: int = 1) -> Outcome:
     Runs in a worker (a local thread or a Ray task): everything it needs is in its arguments,
     and what it produces comes back in the ``Outcome`` (the finished files' bytes). The cell's
     run folder is held (``cell_lock``) from the first look at it to the last file read; a cell
-    another process holds is ``"skipped"``, its note naming the holder.
+    another process holds is ``"skipped"``, its note naming the holder; a run folder that cannot
+    be held (a link, a disk error) fails the cell, not the sweep.
     """
     started = time.perf_counter()
     out = Path(runs) / cell.name
+    try:
+        with cell_lock(out) as holder:
+            if holder is None:
+                outcome = _run_held(cell, repo, out, retries)
+            else:
+                note = f"in use by {holder}: left to it (rerun the sweep to file it once it has finished)"
+                outcome = Outcome(cell, "skipped", note=note)
+    except OSError as err:
+        why = "a symbolic link, not a folder" if out.is_symlink() else err.strerror or str(err)
+        outcome = Outcome(cell, "failed", note=f"cannot hold its run folder {out}: {why}")
+    outcome.seconds = time.perf_counter() - started
+    return outcome
+
+
+def _run_held(cell: Cell, repo: str, out: Path, retries: int) -> Outcome:
+    """``run_cell``'s work, its run folder ``out`` held."""
     argv = [sys.executable, *cell.command()[1:], "--out-dir", str(out), "--no-progress", "--torch-threads", "1"]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
     note = ""
-    with cell_lock(out) as holder:
-        if holder is not None:
-            note = f"in use by {holder}: left to it (rerun the sweep to file it once it has finished)"
-            return Outcome(cell, "skipped", note=note, seconds=time.perf_counter() - started)
-        for attempt in range(1 + retries):
-            if _finished(out / submission.RESULT_FILE):
-                break
-            done = subprocess.run(_dying_with_this_process(argv), cwd=repo, env=env, capture_output=True, text=True)
-            if done.returncode == 0:
-                break
-            note = f"attempt {attempt + 1} failed (exit {done.returncode}): {done.stderr.strip()[-1500:]}"
-        if not _finished(out / submission.RESULT_FILE):
-            return Outcome(cell, "failed", note=note or "no finished result", seconds=time.perf_counter() - started)
-        missing = [name for name in cell.files() if not (out / name).is_file()]
-        if missing:  # a method file of one's own that learns no reward
-            note = f"finished without {', '.join(missing)} in {out}: a method of your own learns a reward"
-            note += " (see docs/adding-a-method.md)"
-            return Outcome(cell, "failed", note=note, seconds=time.perf_counter() - started)
-        files = {name: (out / name).read_bytes() for name in cell.files()}
-    retried = " (after a retry)" if note else ""
-    return Outcome(cell, "done", files, note=f"finished{retried}", seconds=time.perf_counter() - started)
+    for attempt in range(1 + retries):
+        if _finished(out / submission.RESULT_FILE):
+            break
+        done = subprocess.run(_dying_with_this_process(argv), cwd=repo, env=env, capture_output=True, text=True)
+        if done.returncode == 0:
+            break
+        note = f"attempt {attempt + 1} failed (exit {done.returncode}): {done.stderr.strip()[-1500:]}"
+    if not _finished(out / submission.RESULT_FILE):
+        return Outcome(cell, "failed", note=note or "no finished result")
+    missing = [name for name in cell.files() if not (out / name).is_file()]
+    if missing:  # a method file of one's own that learns no reward
+        note = f"finished without {', '.join(missing)} in {out}: a method of your own learns a reward"
+        return Outcome(cell, "failed", note=note + " (see docs/adding-a-method.md)")
+    files = {name: (out / name).read_bytes() for name in cell.files()}
+    return Outcome(cell, "done", files, note="finished (after a retry)" if note else "finished")
 
 
 @contextlib.contextmanager

@@ -127,16 +127,18 @@ def test_a_killed_sweep_takes_its_cell_with_it_and_a_rerun_resumes_the_run_from_
     while not any(checkpoints.glob(complete)) and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
     children = _children(proc.pid)
+    assert any(checkpoints.glob(complete)), "no checkpoint was complete before the kill"
     os.kill(proc.pid, signal.SIGKILL)  # the sweep alone, mid-run: its method process must die with it
     proc.wait()
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + 10
     while any(map(_alive, children)) and time.monotonic() < deadline:
         time.sleep(0.05)
     orphans = [c for c in children if _alive(c)]
     with contextlib.suppress(ProcessLookupError):
         os.killpg(proc.pid, signal.SIGKILL)  # whatever the test itself left
     assert children and not orphans, f"the method processes {orphans} outlived their sweep"
-    assert any(checkpoints.glob(complete)), "no checkpoint was complete before the kill"
+    run = checkpoints.parent / "result.json"
+    assert not run.exists() or read_result(run).status == "running", "an orphan finished the run"
     assert not (subs / "gt_sac__longstick__quick-custom" / "seed0").exists()
     cells = sweep.grid(["gt_sac"], ["longstick"], [0], "quick", _short(300, 100))
     assert [o.status for o in sweep.sweep(cells, submissions=subs, runs=runs, repo=ROOT, progress=False)] == ["done"]
@@ -269,3 +271,13 @@ def test_reused_rewards_are_never_read_or_written_through_a_link(tmp_path):
     sweep.seed_reward(cell, grid, out)
     assert not (tmp_path / "made-through-a-dangling-link").exists()
     assert (out / "reward.onnx").read_bytes() == b"an artefact" and not (out / "reward.onnx").is_symlink()
+
+
+def test_a_run_folder_that_is_a_link_fails_its_cell_not_the_sweep(tmp_path):
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "elsewhere").mkdir()
+    cells = sweep.grid(["random"], ["longstick"], [0], "quick")
+    (tmp_path / "runs" / cells[0].name).symlink_to(tmp_path / "elsewhere")
+    [outcome] = sweep.sweep(cells, submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=ROOT, progress=False)
+    assert outcome.status == "failed" and "a symbolic link, not a folder" in outcome.note
+    assert not any((tmp_path / "elsewhere").iterdir())
