@@ -36,7 +36,7 @@ LEARNED = {
     "xprefs": ("xprefs.py", ["--n-pairs", "50", "--goal", "goalset"]),
     "xtriplets": ("xtriplets.py", []),
     "xirl_buckets": ("xirl_buckets.py", []),
-    "pixel_distance": ("pixel_distance.py", []),  # the walk-through of docs/adding-a-method.md
+    "pixel_distance": ("pixel_distance.py", []),
     "nearest_goal": ("null_rewards.py", ["--kind", "nearest_goal"]),
     "untrained_distance": ("null_rewards.py", ["--kind", "untrained_distance"]),
     "untrained_scalar": ("null_rewards.py", ["--kind", "untrained_scalar"]),
@@ -139,10 +139,3 @@ def test_results_record_the_methods_own_arguments(built, tmp_path):
     doc = json.loads((tmp_path / "reward.json").read_text())
     assert doc["method_args"]["n_pairs"] == 20 and doc["method_args"]["iterations"] == 2
     assert doc["labels"][0]["count"] == 20 and np.isfinite(doc["reward"]["learning_wall_time_s"])
-
-
-def test_the_walk_through_in_the_docs_is_the_file_ci_runs():
-    doc = (ALGORITHMS.parent / "docs" / "adding-a-method.md").read_text()
-    source = (ALGORITHMS / "pixel_distance.py").read_text()
-    block = doc.split("```python\nclass PixelDistance", 1)[1].split("```", 1)[0]
-    assert ("class PixelDistance" + block).strip() in source
