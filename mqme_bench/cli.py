@@ -351,7 +351,13 @@ def build_parser() -> argparse.ArgumentParser:
     x = ds.add_parser("export", help="write a dataset for other tools: Minari, or XIRL frame folders")
     x.add_argument("dataset_id")
     x.add_argument("--format", choices=("minari", "xirl"), required=True)
-    x.add_argument("--out", type=Path, required=True, help="output folder (Minari: the datasets root)")
+    x.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="output folder (Minari: the datasets root; read it back with MINARI_DATASETS_PATH=<out> and "
+        "minari.load_dataset(<id>))",
+    )
     x.add_argument("--split", choices=("train", "test", "both"), default="both", help="which split to export")
     x.add_argument("--embodiments", nargs="+", default=None, help="default: all")
     x.add_argument("--size", type=int, default=112, help="frame size for --format xirl")
@@ -377,7 +383,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sw.add_argument("--seeds", default="0-4", help="e.g. 0-4, 0,3 or 0-2,7")
     sw.add_argument("--holdout", default="mediumstick", help="held-out embodiment(s), comma-separated, or all")
-    sw.add_argument("--config", choices=("quick", "paper"), default="quick", help="protocol config")
+    sw.add_argument("--config", choices=("quick", "paper", "smoke"), default="quick", help="protocol config")
     sw.add_argument("--backend", choices=("local", "ray"), default="local", help="worker processes here, or Ray")
     sw.add_argument("--address", default=None, help="Ray cluster address (--backend ray; default: a local Ray)")
     sw.add_argument("--jobs", type=int, default=None, help="runs at once on the local backend (default: one per core)")

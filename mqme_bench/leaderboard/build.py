@@ -11,7 +11,13 @@ config and held-out embodiment, and writes into ``out``:
   rows, Kendall's tau and pairwise accuracy of the reward on the held-out test demos, labels
   consumed, reward-learning and RL minutes, the command), the plots, and the seeds-so-far list;
 * ``index.html``: the same tables, sortable by any column, the plots embedded (no network needed);
-* ``scores.csv``: the raw matrix, one row per (method, config, embodiment, seed);
+* first, per config, the aggregate over all held-out embodiments (``overall``): each run normalised
+  against its own embodiment's reference rows, IQM with a stratified-bootstrap interval, mean,
+  median, optimality gap, sample efficiency, mean tau, labels; methods missing runs listed, not
+  ranked; a plain-words reading of the intervals; probability of improvement and performance
+  profiles (``plots/<config>__all__{improvement,profile}.png``);
+* ``scores.csv``: the raw matrix, one row per (method, config, embodiment, seed), with each run's
+  normalised final score and sample efficiency;
 * ``plots/<config>__<embodiment>__{curves,final,improvement,tau}.png``: learning curves (mean
   +- standard error), final scores with intervals, probability of improvement between every
   pair of methods, and reward tau against final score (groups with a learned reward only);
@@ -46,7 +52,7 @@ from typing import Final
 
 import numpy as np
 
-from mqme_bench.leaderboard import stats
+from mqme_bench.leaderboard import overall, stats
 from mqme_bench.leaderboard.plots import method_styles, plot_group, plot_kinds
 from mqme_bench.leaderboard.submission import (
     REFERENCE_METHOD_FILES,
@@ -315,7 +321,38 @@ def _markdown_table(cells: Sequence[dict[str, str]]) -> list[str]:
     ]  # fmt: skip
 
 
-def _readme(groups: Sequence[Group]) -> str:
+OVERALL: Final = (
+    "Every method over all four held-out embodiments (leave one embodiment out) x 5 seeds: each run's final "
+    "`eval_score` normalised against *its own* embodiment's random and ground-truth SAC rows (0 and 100), then "
+    "the interquartile mean over all runs with a 95 % stratified-bootstrap interval (seeds resampled within each "
+    f"held-out embodiment, {stats.BOOTSTRAP_REPS:,} resamples), the mean and median of the per-embodiment means, "
+    "the optimality gap `100 - mean(min(x, 100))`, and the same IQM on sample efficiency (each run's mean "
+    "evaluation score over its curve, normalised against the reference rows' curve means). Kendall's tau: the "
+    "mean over held-out embodiments of the reward's tau on their test demos. Ranked by IQM; a method without "
+    "every run is listed below, not ranked."
+)
+
+
+def _overall_markdown(ov: overall.Overall) -> list[str]:
+    lines = [f"## All held-out embodiments, {markdown_code(ov.config)} config", "", OVERALL, ""]
+    if ov.ranked:
+        lines += [*_markdown_table(overall.cells(ov)), ""]
+        words = overall.reading(ov)
+        if words:
+            lines += ["What the intervals say, from the top:", ""]
+            lines += [f"- {line}" for line in words]
+            lines.append("")
+        for kind in overall.PLOTS if len(ov.ranked) > 1 else ():
+            lines += [f"![{kind}](plots/{ov.key}__{kind}.png)", ""]
+    missing = overall.so_far(ov)
+    if missing:
+        lines += ["**Runs so far** (not ranked until all 20 are in):", ""]
+        lines += [f"- {markdown_code(method)}: {markdown_text(line)}" for method, line in missing]
+        lines.append("")
+    return lines
+
+
+def _readme(groups: Sequence[Group], overalls: Sequence[overall.Overall]) -> str:
     lines = [
         "# mqme-bench leaderboard",
         "",
@@ -329,8 +366,10 @@ def _readme(groups: Sequence[Group]) -> str:
         "Kendall's tau and pairwise accuracy: the reward's ranking of the held-out embodiment's 400 test",
         "demos (mean ± SE over seeds). Minutes are per seed, on the hardware each results file records.",
         "",
-        SUBMITTING,
     ]
+    for ov in overalls:
+        lines += _overall_markdown(ov)
+    lines.append(SUBMITTING)
     for group in groups:
         lines += [f"## Held-out {markdown_text(group.embodiment)}, {markdown_code(group.config)} config", ""]
         first = group.rows[0].submission.first
@@ -412,7 +451,44 @@ def _unbroken(text: str, header: str) -> str:
     return html.escape(sep).join(f"<span>{html.escape(piece)}</span>" for piece in text.split(sep))
 
 
-def _html(groups: Sequence[Group], plots: dict[str, bytes]) -> str:
+def _html_table(table_id: str, cells: Sequence[dict[str, str]]) -> list[str]:
+    esc = html.escape
+    headers = list(cells[0])
+    parts = [f'<div class="wide"><table class="board" id="{esc(table_id)}"><thead><tr>']
+    parts += [f"<th>{esc(h)}</th>" for h in headers]
+    parts.append("</tr></thead><tbody>")
+    for c in cells:
+        tds = [f'<td{"" if h in TEXT_COLUMNS else " class=num"} data-v="{esc(_sort_value(c[h]))}">{esc(c[h])}</td>'
+               for h in headers]  # fmt: skip
+        parts.append("<tr>" + "".join(tds) + "</tr>")
+    parts.append("</tbody></table></div>")
+    return parts
+
+
+def _overall_html(ov: overall.Overall, plots: dict[str, bytes]) -> list[str]:
+    esc = html.escape
+    parts = [f"<h2>All held-out embodiments, <code>{esc(ov.config)}</code> config</h2>",
+             f"<p>{esc(OVERALL).replace('`', '')}</p>"]  # fmt: skip
+    if ov.ranked:
+        parts += _html_table(ov.key, overall.cells(ov))
+        words = overall.reading(ov)
+        if words:
+            parts.append("<p>What the intervals say, from the top:</p><ul>")
+            parts += [f"<li>{esc(line).replace('`', '')}</li>" for line in words]
+            parts.append("</ul>")
+        for kind in overall.PLOTS:
+            if f"{ov.key}__{kind}" in plots:
+                data = base64.b64encode(plots[f"{ov.key}__{kind}"]).decode()
+                parts.append(f'<img alt="{esc(kind)} plot" src="data:image/png;base64,{data}">')
+    missing = overall.so_far(ov)
+    if missing:
+        parts.append("<p><b>Runs so far</b> (not ranked until all 20 are in):</p><ul>")
+        parts += [f"<li><code>{esc(method)}</code>: {esc(line)}</li>" for method, line in missing]
+        parts.append("</ul>")
+    return parts
+
+
+def _html(groups: Sequence[Group], overalls: Sequence[overall.Overall], plots: dict[str, bytes]) -> str:
     esc = html.escape
     parts = [
         "<!DOCTYPE html>",
@@ -428,6 +504,8 @@ def _html(groups: Sequence[Group], plots: dict[str, bytes]) -> str:
         "policy, 100 ground-truth SAC. Click a column header to sort. Generated by "
         "<code>mqme-bench leaderboard build</code>.</p>",
     ]
+    for ov in overalls:
+        parts += _overall_html(ov, plots)
     for group in groups:
         parts.append(f"<h2>Held-out {esc(group.embodiment)}, <code>{esc(group.config)}</code> config</h2>")
         if group.ranked:
@@ -470,11 +548,18 @@ def _html(groups: Sequence[Group], plots: dict[str, bytes]) -> str:
 CSV_COLUMNS: Final = (
     "method", "config", "embodiment", "seed", "complete", "final_step", "final_eval_score", "final_eval_return",
     "kendall_tau", "pairwise_accuracy", "labels", "reward_learning_s", "rl_wall_time_s", "artefact_sha256",
-    "git_commit",
+    "git_commit", "normalised_final", "normalised_efficiency",
 )  # fmt: skip
+"""``normalised_*``: the run against its own embodiment's random and ground-truth rows (the aggregate's scores)."""
 
 
-def _csv(rows: Sequence[Row]) -> str:
+def _csv(rows: Sequence[Row], overalls: Sequence[overall.Overall]) -> str:
+    normalised = {}
+    for ov in overalls:
+        for m in ov.methods:
+            for i, seed in enumerate(overall.SEED_RANGE):
+                for j, emb in enumerate(overall.HELD_OUT):
+                    normalised[(ov.config, m.method, emb, seed)] = (m.matrix_final[i, j], m.matrix_efficiency[i, j])
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(CSV_COLUMNS)
@@ -488,6 +573,8 @@ def _csv(rows: Sequence[Row]) -> str:
                 "" if m is None or m.pairwise_accuracy is None else repr(m.pairwise_accuracy),
                 row.labels, "" if r.reward.learning_wall_time_s is None else f"{r.reward.learning_wall_time_s:.1f}",
                 f"{r.wall_time_s:.1f}", r.reward.artefact_sha256 or "", r.git_commit or "",
+                *("" if np.isnan(v) else f"{v:.4f}" for v in
+                  normalised.get((r.config["name"], r.method, r.embodiment, r.seed), (np.nan, np.nan))),
             ])  # fmt: skip
     return buffer.getvalue()
 
@@ -503,16 +590,22 @@ def build(
     ``out/plots`` is a symbolic link (nothing is written or removed through one).
     """
     out = Path(out)
-    groups = group_rows(load_rows(submissions, rescore=rescore))
-    styles = method_styles(row.method for group in groups for row in group.ranked)
+    rows = load_rows(submissions, rescore=rescore)
+    groups = group_rows(rows)
+    overalls = [ov for config in sorted({r.config for r in rows}) if (ov := overall.overall(rows, config))]
+    styles = method_styles(
+        [row.method for group in groups for row in group.ranked] + [m.method for ov in overalls for m in ov.ranked]
+    )
     plots: dict[str, bytes] = {}
+    for ov in overalls:
+        plots.update({f"{ov.key}__{k}": v for k, v in overall.plots(ov, styles).items()})
     for group in groups:
         if group.ranked:
             plots.update({f"{group.key}__{k}": v for k, v in plot_group(group, styles, SEEDS).items()})
     files = {
-        out / "README.md": _readme(groups).encode(),
-        out / "index.html": _html(groups, plots).encode(),
-        out / "scores.csv": _csv([r for g in groups for r in g.rows]).encode(),
+        out / "README.md": _readme(groups, overalls).encode(),
+        out / "index.html": _html(groups, overalls, plots).encode(),
+        out / "scores.csv": _csv([r for g in groups for r in g.rows], overalls).encode(),
     }
     files.update({out / "plots" / f"{name}.png": data for name, data in plots.items()})
     with _held(out) as folders:

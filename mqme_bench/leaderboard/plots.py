@@ -72,7 +72,8 @@ def plot_kinds(group: Group) -> tuple[str, ...]:
     return tuple(k for k in PLOT_KINDS if k != "tau" or scored)
 
 
-def _figure_bytes(fig) -> bytes:
+def figure_bytes(fig) -> bytes:
+    """A matplotlib figure as PNG bytes with no timestamp or software tag (the same bytes on every build); closes it."""
     import matplotlib.pyplot as plt
 
     buffer = io.BytesIO()
@@ -116,7 +117,7 @@ def _curves(plt, rows: Sequence, styles: dict[str, Style], title: str) -> bytes:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left", ncol=2, handlelength=3)
     fig.tight_layout()
-    return _figure_bytes(fig)
+    return figure_bytes(fig)
 
 
 def _finals(plt, rows: Sequence, styles: dict[str, Style], title: str) -> bytes:
@@ -132,13 +133,18 @@ def _finals(plt, rows: Sequence, styles: dict[str, Style], title: str) -> bytes:
     ax.set(xlabel="final eval_score: IQM (bar), 95 % stratified-bootstrap CI (band), seeds (markers)", title=title)
     ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()
-    return _figure_bytes(fig)
+    return figure_bytes(fig)
 
 
 def _improvement(plt, rows: Sequence, title: str) -> bytes:
-    n = len(rows)
-    fig, ax = plt.subplots(figsize=(0.6 * n + 2.8, 0.5 * n + 2))
     matrix = np.array([[stats.probability_of_improvement(a.finals, b.finals) for b in rows] for a in rows])
+    return improvement_figure(plt, [r.method for r in rows], matrix, "final eval_score", title)
+
+
+def improvement_figure(plt, names: Sequence[str], matrix: np.ndarray, what: str, title: str) -> bytes:
+    """``matrix[i, j]`` = P(``names[i]`` > ``names[j]``) on ``what`` as a labelled heat map (PNG bytes)."""
+    n = len(names)
+    fig, ax = plt.subplots(figsize=(0.6 * n + 2.8, 0.5 * n + 2))
     ax.imshow(matrix, cmap="RdBu", vmin=0, vmax=1)
     for i in range(n):
         for j in range(n):
@@ -146,12 +152,11 @@ def _improvement(plt, rows: Sequence, title: str) -> bytes:
                 dark = abs(matrix[i, j] - 0.5) > 0.3
                 ax.text(j, i, f"{matrix[i, j]:.2f}", ha="center", va="center", fontsize=7,
                         color="white" if dark else "black")  # fmt: skip
-    names = [r.method for r in rows]
     ax.set_xticks(range(n), names, rotation=45, ha="right", fontsize=8)
     ax.set_yticks(range(n), names, fontsize=8)
-    ax.set_title(f"P(row > column), final eval_score\n{title}", fontsize=9)
+    ax.set_title(f"P(row > column), {what}\n{title}", fontsize=9)
     fig.tight_layout()
-    return _figure_bytes(fig)
+    return figure_bytes(fig)
 
 
 def _tau(plt, rows: Sequence, styles: dict[str, Style], title: str) -> bytes:
@@ -167,4 +172,4 @@ def _tau(plt, rows: Sequence, styles: dict[str, Style], title: str) -> bytes:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    return _figure_bytes(fig)
+    return figure_bytes(fig)

@@ -1,0 +1,168 @@
+"""The leaderboard's first section: every method over all held-out embodiments, ranked by the aggregate.
+
+``overall(rows, config)`` turns the submissions of one protocol config into the aggregate of
+``mqme_bench.leaderboard.aggregate`` (each run normalised against its own embodiment's random
+and ground-truth rows, IQM with a stratified bootstrap over embodiments, on the final score and
+on sample efficiency), and this module renders it: the table's cells (``cells``), the
+methods still missing runs (``so_far``), a reading in plain words of which orderings the
+intervals support (``reading``), and two plots (``plots``): the probability of improvement
+between every two ranked methods and their performance profiles (the fraction of runs above
+each normalised score, with stratified-bootstrap bands), final score and sample efficiency.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Final
+
+import numpy as np
+
+from mqme_bench.envs.embodiments import EMBODIMENTS
+from mqme_bench.leaderboard import aggregate as agg
+from mqme_bench.leaderboard.submission import SEEDS
+
+if TYPE_CHECKING:
+    from mqme_bench.leaderboard.build import Row
+    from mqme_bench.leaderboard.plots import Style
+
+HELD_OUT: Final = tuple(EMBODIMENTS)
+SEED_RANGE: Final = tuple(range(SEEDS))
+PLOTS: Final = ("improvement", "profile")
+
+
+@dataclass(frozen=True)
+class Overall:
+    """The aggregate of one config: every method's ``MethodAggregate`` (complete ones first, by IQM) and labels."""
+
+    config: str
+    methods: list[agg.MethodAggregate]
+    labels: dict[str, str]
+
+    @property
+    def ranked(self) -> list[agg.MethodAggregate]:
+        return [m for m in self.methods if m.complete]
+
+    @property
+    def unranked(self) -> list[agg.MethodAggregate]:
+        return [m for m in self.methods if not m.complete]
+
+    @property
+    def key(self) -> str:
+        return f"{self.config}__all"
+
+
+def run_scores(rows: Sequence[Row]) -> list[agg.RunScore]:
+    """Each seed of each row as a ``RunScore``: final eval_score, mean of its evaluation curve, Kendall's tau."""
+    out = []
+    for row in rows:
+        for r in row.results:
+            tau = None if r.reward_metrics is None else r.reward_metrics.kendall_tau
+            auc = float(np.mean([p.eval_score for p in r.curve]))
+            out.append(agg.RunScore(row.method, row.embodiment, r.seed, r.final.eval_score, auc, tau))
+    return out
+
+
+def overall(rows: Sequence[Row], config: str) -> Overall | None:
+    """The aggregate of the rows of ``config`` over ``HELD_OUT`` x ``SEED_RANGE``; None without any row."""
+    mine = [r for r in rows if r.config == config]
+    if not mine:
+        return None
+    labels = {}
+    for row in sorted(mine, key=lambda r: r.embodiment):
+        labels.setdefault(row.method, row.labels)
+    return Overall(config, agg.aggregate(run_scores(mine), HELD_OUT, SEED_RANGE), labels)
+
+
+def _interval(summary: agg.Summary | None) -> str:
+    if summary is None:
+        return "–"
+    return f"{summary.iqm:.1f} [{summary.ci[0]:.1f}, {summary.ci[1]:.1f}]"
+
+
+def cells(ov: Overall) -> list[dict[str, str]]:
+    """The ranked methods' cells by column header (the README and the page show the same)."""
+    out = []
+    for m in ov.ranked:
+        f = m.final
+        out.append({
+            "method": m.method,
+            "runs": str(m.runs),
+            "IQM [95 % CI]": _interval(f),
+            "mean": f"{f.mean:.1f}",
+            "median": f"{f.median:.1f}",
+            "optimality gap": f"{f.optimality_gap:.1f}",
+            "sample efficiency IQM [95 % CI]": _interval(m.efficiency),
+            "Kendall's tau (mean over embodiments)": "–" if m.tau is None else f"{m.tau:.3f}",
+            "labels": ov.labels.get(m.method, "–"),
+        })  # fmt: skip
+    return out
+
+
+def so_far(ov: Overall) -> list[tuple[str, str]]:
+    """``(method, line)`` of every method missing runs: how many it has and its IQM over them so far."""
+    total = len(HELD_OUT) * len(SEED_RANGE)
+    lines = []
+    for m in ov.unranked:
+        embs = [e for j, e in enumerate(HELD_OUT) if not np.isnan(m.matrix_final[:, j]).all()]
+        score = "" if m.final is None else f"; IQM of the normalised final score so far {m.final.iqm:.1f}"
+        lines.append((m.method, f"{m.runs} of {total} runs (held-out {', '.join(embs) or 'none'}){score}"))
+    return lines
+
+
+def reading(ov: Overall) -> list[str]:
+    """Which orderings the intervals support, in plain words: each ranked method against the next one down."""
+    ranked = ov.ranked
+    if len(ranked) < 2:
+        return []
+    p = agg.improvement_matrix(ranked)
+    out = []
+    for i in range(len(ranked) - 1):
+        a, b = ranked[i], ranked[i + 1]
+        (a_lo, a_hi), (b_lo, b_hi) = a.final.ci, b.final.ci
+        if a_lo > b_hi:
+            verdict = "the intervals do not overlap: the order is supported"
+        else:
+            verdict = "the intervals overlap: the order is not established"
+        out.append(
+            f"`{a.method}` above `{b.method}`: IQM {a.final.iqm:.1f} [{a_lo:.1f}, {a_hi:.1f}] vs "
+            f"{b.final.iqm:.1f} [{b_lo:.1f}, {b_hi:.1f}], P({a.method} > {b.method}) = {p[i, i + 1]:.2f}; {verdict}."
+        )
+    return out
+
+
+def plots(ov: Overall, styles: dict[str, Style]) -> dict[str, bytes]:
+    """``improvement`` and ``profile`` PNGs of the ranked methods (none with fewer than two)."""
+    ranked = ov.ranked
+    if len(ranked) < 2:
+        return {}
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mqme_bench.leaderboard.plots import figure_bytes, improvement_figure
+
+    total = len(HELD_OUT) * len(SEED_RANGE)
+    title = f"all held-out embodiments, {ov.config} config, {total} runs per method"
+    names = [m.method for m in ranked]
+    out = {"improvement": improvement_figure(plt, names, agg.improvement_matrix(ranked), "normalised final score",
+                                             title)}  # fmt: skip
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    for ax, scale in zip(axes, ("final", "efficiency")):
+        for m in ranked:
+            matrix = m.matrix_final if scale == "final" else m.matrix_efficiency
+            profile, lo, hi = agg.performance_profile(matrix)
+            style = styles[m.method]
+            ax.plot(agg.PROFILE_THRESHOLDS, profile, linestyle=style.linestyle, color=style.color, label=m.method)
+            ax.fill_between(agg.PROFILE_THRESHOLDS, lo, hi, color=style.color, alpha=0.15, linewidth=0)
+        ax.axvline(100, color="black", lw=0.6, alpha=0.5)
+        label = "normalised final score" if scale == "final" else "normalised sample efficiency (curve mean)"
+        ax.set(xlabel=label, title=f"{'final score' if scale == 'final' else 'sample efficiency'}")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("fraction of runs above")
+    axes[1].legend(fontsize=7, loc="upper right")
+    fig.suptitle(f"Performance profiles ({title}; bands: 95 % stratified bootstrap)", fontsize=9)
+    fig.tight_layout()
+    out["profile"] = figure_bytes(fig)
+    return out
