@@ -468,7 +468,7 @@ def _html_table(table_id: str, cells: Sequence[dict[str, str]]) -> list[str]:
 def _overall_html(ov: overall.Overall, plots: dict[str, bytes]) -> list[str]:
     esc = html.escape
     parts = [f"<h2>All held-out embodiments, <code>{esc(ov.config)}</code> config</h2>",
-             f"<p>{esc(OVERALL).replace('`', '')}</p>"]  # fmt: skip
+             f"<p>{esc(OVERALL).replace('`', '').replace('*its own*', '<em>its own</em>')}</p>"]  # fmt: skip
     if ov.ranked:
         parts += _html_table(ov.key, overall.cells(ov))
         words = overall.reading(ov)
