@@ -285,10 +285,12 @@ def run_method(
     *,
     file: str | os.PathLike,
     name: str | None = None,
+    ground_truth: Literal["sparse", "dense"] = "sparse",
 ) -> Result:
     """Run a method's stages (``args.stage``, ``"rl"`` when the method has no reward to learn); the last result.
 
-    ``learn_reward(args, device)`` learns the reward; ``None`` is the ground truth (``gt_sac``).
+    ``learn_reward(args, device)`` learns the reward; ``None`` is the ground truth (``gt_sac``),
+    the environment's sparse reward or, with ``ground_truth="dense"``, its dense shaping (``gt_dense_sac``).
     ``file`` is the method file, hashed into every result; the method's name is
     ``args.run.exp_name``, else ``name``, else the file's name (``ValueError`` unless it is a
     name like ``results.NAME_PATTERN``'s).
@@ -315,7 +317,9 @@ def run_method(
         **provenance,
     }
     if learn_reward is None:
-        return protocol.run(name, None, **sac)
+        return protocol.run(name, None, dense_reward=ground_truth == "dense", **sac)
+    if ground_truth != "sparse":
+        raise ValueError("ground_truth='dense' is a ground-truth run: it learns no reward")
     learned_before = _finished(rewards / REWARD_RESULT_FILE) and (rewards / ARTEFACT_FILE).is_file()
     if stage == "reward" or (stage == "all" and (run.overwrite or not learned_before)):
         record = _reward_stage(args, name, learn_reward, rewards, device, provenance)
@@ -482,6 +486,7 @@ def main(
     smoke: Mapping[str, Any] | None = None,
     name: Callable[[A], str] | None = None,
     argv: Sequence[str] | None = None,
+    ground_truth: Literal["sparse", "dense"] = "sparse",
 ) -> Result:
     """A method file's ``__main__``: parse, run the stages, print a one-line summary and where the results are.
 
@@ -494,7 +499,7 @@ def main(
     args = parse_args(args_type, paper=paper, smoke=smoke, argv=argv)
     default_name = name(args) if name is not None else None
     try:
-        result = run_method(args, learn_reward, file=file, name=default_name)  # type: ignore[arg-type]
+        result = run_method(args, learn_reward, file=file, name=default_name, ground_truth=ground_truth)  # type: ignore[arg-type]
     except (ValueError, OSError, DatasetError, LeakageError, RuntimeError) as err:
         sys.exit(f"error: {err}")
     print(_summary(result))

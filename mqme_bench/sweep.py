@@ -84,6 +84,7 @@ METHODS: Final[dict[str, MethodSpec]] = {
     "xprefs": MethodSpec("xprefs.py"),
     "xtriplets": MethodSpec("xtriplets.py"),
     "xirl_buckets": MethodSpec("xirl_buckets.py"),
+    "gt_dense_sac": MethodSpec("gt_dense_sac.py", reward="ground_truth"),
     # Null rows (algorithms/null_rewards.py, algorithms/pixel_distance.py): rewards without learning
     "pixel_distance": MethodSpec("pixel_distance.py"),
     "nearest_goal": MethodSpec("null_rewards.py", ("--kind", "nearest_goal")),

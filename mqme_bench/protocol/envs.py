@@ -27,9 +27,14 @@ def training_seed(seed: int, env_index: int, episode: int, n_envs: int) -> int:
     return seed * SEED_BLOCK + episode * n_envs + env_index
 
 
-def make_env(embodiment: str = "mediumstick", frame_stack: int = 3) -> gym.Env:
-    """The protocol's env: state observations of ``embodiment``, stacked to ``(frame_stack, state_dim)`` float32."""
-    return FrameStackObservation(gym.make(get_embodiment(embodiment).env_id, obs_type="state"), frame_stack)
+def make_env(embodiment: str = "mediumstick", frame_stack: int = 3, dense_reward: bool = False) -> gym.Env:
+    """The protocol's env: state observations of ``embodiment``, stacked to ``(frame_stack, state_dim)`` float32.
+
+    ``dense_reward`` gives the environment's dense shaping as its reward (training only: evaluation
+    always scores the sparse ground truth).
+    """
+    env = gym.make(get_embodiment(embodiment).env_id, obs_type="state", dense_reward=dense_reward)
+    return FrameStackObservation(env, frame_stack)
 
 
 class _ScheduledSeeds(gym.Wrapper):
@@ -72,18 +77,26 @@ class _FrameReward(VecEnvWrapper):
 
 
 def make_training_env(
-    embodiment: str, config: ProtocolConfig, seed: int, reward: RewardFn | None = None, frame_size: int | None = None
+    embodiment: str,
+    config: ProtocolConfig,
+    seed: int,
+    reward: RewardFn | None = None,
+    frame_size: int | None = None,
+    dense_reward: bool = False,
 ) -> VecEnv:
     """The training vector env (SB3 ``DummyVecEnv`` of ``config.n_envs``), with the seed schedule and the reward.
 
     With ``reward=None`` the reward is the ground truth (fraction of blocks in the goal);
     otherwise it is ``reward`` of the post-step frames at the reward's ``frame_size`` pixels
-    (``reward_frame_size``).
+    (``reward_frame_size``). ``dense_reward`` (ground truth only) trains on the environment's dense shaping.
     """
+    if dense_reward and reward is not None:
+        raise ValueError("dense_reward is the environment's own shaping: it takes no learned reward")
     n = config.n_envs
 
     def thunk(i: int) -> Callable[[], gym.Env]:
-        return lambda: _ScheduledSeeds(make_env(embodiment, config.frame_stack), training_seed(seed, i, 0, n), n)
+        env = lambda: make_env(embodiment, config.frame_stack, dense_reward)  # noqa: E731
+        return lambda: _ScheduledSeeds(env(), training_seed(seed, i, 0, n), n)
 
     venv: VecEnv = DummyVecEnv([thunk(i) for i in range(n)])
     return venv if reward is None else _FrameReward(venv, reward, reward_frame_size(reward, frame_size))

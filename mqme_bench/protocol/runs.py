@@ -88,6 +88,7 @@ def run(
     on_step: Callable[[int], None] | None = None,
     capture_video: bool = False,
     tracking: Tracking | None = None,
+    dense_reward: bool = False,
 ) -> Result:
     """Train SAC on ``embodiment`` with ``reward``, evaluate it with the ground truth, write ``out_dir/result.json``.
 
@@ -129,6 +130,9 @@ def run(
             ``out_dir/videos/eval_step<step>.mp4`` (uploaded as ``videos/eval`` with ``tracking``).
         tracking: mirror the TensorBoard logs to Weights & Biases (``pip install wandb``), saving
             the code of the running script.
+        dense_reward: with ``reward=None``, train on the environment's dense shaping
+            (``SweepEnv(dense_reward=True)``, the original's unused shaping) instead of the sparse
+            ground truth; evaluation scores the sparse ground truth as always.
     """
     emb = get_embodiment(embodiment)
     _check_run(config, emb, seed)
@@ -139,6 +143,8 @@ def run(
         if reward_info is not None or datasets or labels or test_demos is not None or reward_metrics is not None:
             raise ValueError("the ground-truth reward takes no reward_info, datasets, labels, test_demos or metrics")
         reward_info = RewardInfo(kind="ground_truth")
+    elif dense_reward:
+        raise ValueError("dense_reward is the environment's own shaping: it takes no learned reward")
     else:
         if reward_info is None:
             reward_info = RewardInfo(
@@ -175,7 +181,9 @@ def run(
             "seed": seed,
             "reward": asdict(reward_info),
         }
-        venv = make_training_env(emb.name, config, seed, reward, reward_info.frame_size)
+        if dense_reward:  # only then: the identity of every other run's checkpoints stays as it was
+            identity["dense_reward"] = True
+        venv = make_training_env(emb.name, config, seed, reward, reward_info.frame_size, dense_reward)
         resumed = _load_checkpoint(ckpt_dir, identity, config, venv, seed, device)
         if resumed is None:
             model = _new_model(config, venv, seed, device)
