@@ -85,6 +85,7 @@ METHODS: Final[dict[str, MethodSpec]] = {
     "xtriplets": MethodSpec("xtriplets.py"),
     "xirl_buckets": MethodSpec("xirl_buckets.py"),
     "gt_dense_sac": MethodSpec("gt_dense_sac.py", reward="ground_truth"),
+    "xrlhf_1k": MethodSpec("xrlhf.py", ("--n-pairs", "1000", "--exp-name", "xrlhf_1k")),  # a fifth of the labels
     # Null rows (algorithms/null_rewards.py, algorithms/pixel_distance.py): rewards without learning
     "pixel_distance": MethodSpec("pixel_distance.py"),
     "nearest_goal": MethodSpec("null_rewards.py", ("--kind", "nearest_goal")),
