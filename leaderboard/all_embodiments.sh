@@ -3,18 +3,28 @@
 #
 #   leaderboard/all_embodiments.sh rewards   # the reward stage + stress metrics of every (method, embodiment, seed)
 #   leaderboard/all_embodiments.sh rl        # the RL stage, seed 0 of every (method, embodiment), then seed 1, ...
+#   leaderboard/all_embodiments.sh extra     # the label-budget and teacher studies (reward stages), then the
+#                                            # gt_dense_sac and xrlhf_1k rows on MediumStick (RL), seed by seed
 #
 # Resumable: rerun it and finished cells are skipped, killed RL runs resume from their checkpoints.
 # Every finished cell is committed on its own (results, stress metrics, submissions and the
-# rebuilt leaderboard). The cells run from a worktree of one fixed commit ($GRID_COMMIT), so
-# that work committed to this checkout while the grid runs never changes the code it reads:
-# the seeds of one submission come from one method file and one library. Two cells at a time
-# (one per core), each with one thread.
+# rebuilt leaderboard). The cells run from a worktree of one fixed commit, so that work committed
+# to this checkout while the grid runs never changes the code it reads: the seeds of one
+# submission come from one method file. The reward stages run from $REWARDS_COMMIT (where they
+# began); the RL stages and the extra rows from $RUN_COMMIT, whose leaderboard builder is the
+# checkout's, so that each cell's rebuilt leaderboard is what CI's build makes (rebuild with
+# `mqme-bench leaderboard build` after changing the builder). Results do not depend on which:
+# tests/test_golden.py pins the numbers. Two cells at a time (one per core), each one thread.
 set -euo pipefail
 MAIN=$(cd "$(dirname "$0")/.." && pwd)
-GRID_COMMIT=${GRID_COMMIT:-879001f1ca5e9014a23533cda978ca2e3604abe2}
-WT=${GRID_WORKTREE:-$(dirname "$MAIN")/mqme-grid-worktree}
+REWARDS_COMMIT=${REWARDS_COMMIT:-879001f1ca5e9014a23533cda978ca2e3604abe2}
+RUN_COMMIT=${RUN_COMMIT:-5c9fcb955ef2973b07f14db4b3bfcea645df6e02}  # has gt_dense_sac.py, label_study.py, xrlhf_1k
 PYTHON=${PYTHON:-python}
+if [ "${1:-}" = rewards ]; then
+  GRID_COMMIT=$REWARDS_COMMIT WT=${GRID_WORKTREE:-$(dirname "$MAIN")/mqme-grid-worktree}
+else
+  GRID_COMMIT=$RUN_COMMIT WT=${RUN_WORKTREE:-$(dirname "$MAIN")/mqme-run-worktree}
+fi
 if [ ! -d "$WT" ]; then
   git -C "$MAIN" worktree add --detach "$WT" "$GRID_COMMIT"
 fi
@@ -51,8 +61,17 @@ case "${1:-}" in
         --rebuild "$MAIN/leaderboard" --commit
     done
     ;;
+  extra)
+    "$PYTHON" "$WT/leaderboard/label_study.py" --root "$MAIN/leaderboard/label-study" --study budget --jobs 2 --commit
+    "$PYTHON" "$WT/leaderboard/label_study.py" --root "$MAIN/leaderboard/label-study" --study teacher --jobs 2 --commit
+    for seed in 0 1 2 3 4; do
+      "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods gt_dense_sac,xrlhf_1k --holdout mediumstick \
+        --seeds "$seed" --config quick --jobs 2 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
+        --rebuild "$MAIN/leaderboard" --commit
+    done
+    ;;
   *)
-    echo "usage: $0 rewards|rl" >&2
+    echo "usage: $0 rewards|rl|extra" >&2
     exit 2
     ;;
 esac
