@@ -19,25 +19,14 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from mqme_bench import sweep
 from mqme_bench.results import ResultsError, read_result
 
 ROOT = Path(__file__).resolve().parent.parent
-METHODS = {
-    "xirl": ("xirl.py", ["--data", "expert"]),
-    "xirl_mixed": ("xirl.py", ["--data", "mqme"]),
-    "goal_classifier": ("goal_classifier.py", []),
-    "xrlhf": ("xrlhf.py", []),
-    "xprefs": ("xprefs.py", []),
-    "xtriplets": ("xtriplets.py", []),
-    "xirl_buckets": ("xirl_buckets.py", []),
-    "xrlhf_robust": ("xrlhf_robust.py", []),
-    # Null rows: no learning (algorithms/null_rewards.py)
-    "pixel_distance": ("pixel_distance.py", []),
-    "nearest_goal": ("null_rewards.py", ["--kind", "nearest_goal"]),
-    "untrained_distance": ("null_rewards.py", ["--kind", "untrained_distance"]),
-    "untrained_scalar": ("null_rewards.py", ["--kind", "untrained_scalar"]),
-}
-LEARNED = ("xirl", "xirl_mixed", "goal_classifier", "xrlhf", "xprefs", "xtriplets", "xirl_buckets", "xrlhf_robust")
+LEARNED = tuple(sweep.learned_methods(ROOT))
+"""The learned rewards: the shipped methods and every method file of one's own in ``algorithms/``."""
+METHODS = {m: (sweep.method_spec(m).file, list(sweep.method_spec(m).args)) for m in (*LEARNED, *sweep.NULL_ROWS)}
+"""Each row's method file and arguments, from the sweep's registry (``mqme_bench.sweep.METHODS``)."""
 
 
 def seeds(text: str) -> list[int]:

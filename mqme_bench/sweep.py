@@ -93,6 +93,19 @@ METHODS: Final[dict[str, MethodSpec]] = {
     "untrained_scalar": MethodSpec("null_rewards.py", ("--kind", "untrained_scalar")),
 }
 """Every method the benchmark ships, by the name its results carry."""
+NULL_ROWS: Final = ("pixel_distance", "nearest_goal", "untrained_distance", "untrained_scalar")
+"""The shipped rewards that learn nothing: the reward-quality table's floor, never RL rows."""
+
+
+def learned_methods(repo: str | os.PathLike = ".") -> list[str]:
+    """Every method that learns a reward: the shipped ones (``METHODS``, null rows excluded) and every method
+    file of one's own in ``repo/algorithms/`` (a file no shipped method runs), by name."""
+    shipped = [m for m, spec in METHODS.items() if spec.reward == "learned" and m not in NULL_ROWS]
+    files = {spec.file for spec in METHODS.values()}
+    own = sorted(p.stem for p in (Path(repo) / ALGORITHMS_DIR).glob("*.py")
+                 if p.name not in files and _OWN_METHOD.fullmatch(p.stem))  # fmt: skip
+    return shipped + own
+
 
 _OWN_METHOD: Final = re.compile(r"[a-z0-9]+(_[a-z0-9]+)*")
 """A method file of one's own, ``algorithms/<name>.py``: lower-case letters, digits, single underscores."""
@@ -136,8 +149,7 @@ def parse_methods(text: str, repo: str | os.PathLike = ".") -> list[str]:
     in the checkout ``repo``; anything else is a ``ValueError`` that lists the choices.
     """
     if text == "all":
-        return [m for m in METHODS if m not in ("pixel_distance", "nearest_goal", "untrained_distance",
-                                                   "untrained_scalar")]  # fmt: skip
+        return [m for m in METHODS if m not in NULL_ROWS]
     names = [m.strip() for m in text.split(",") if m.strip()]
     own = Path(repo) / ALGORITHMS_DIR
 
