@@ -1,30 +1,36 @@
-"""X-RLHF-Robust: Bradley-Terry from preferences on frames redrawn in styles of its own, scaled for SAC.
+"""X-RLHF-Robust: Bradley-Terry from preferences on frames redrawn in colours of its own, scaled for SAC.
 
-X-RLHF (``algorithms/xrlhf.py``) with three additions, each a flag so that it can be ablated:
+X-RLHF (``algorithms/xrlhf.py``) with appearance randomisation and a reward scale for SAC, and
+three more ingredients behind flags for ablation (off by default: they did not help):
 
-* **Appearance randomisation** (``--restyle``): the renderer redraws any world state in any
-  style, so each training clip is drawn, with probability ``restyle``, with random debris and
-  goal colours of the method's *own* palette (``own_palette_colour``: RGB at least
+* **Appearance randomisation** (``--restyle``, default 0.2): the renderer redraws any world
+  state in any style, so each training clip is drawn, with probability ``restyle``, with random
+  debris and goal colours of the method's *own* palette (``own_palette_colour``: RGB at least
   ``PALETTE_MARGIN`` from every colour of X-MAGICAL's palette, ``COLOR_NAMES``, and from the
-  neutral colours of the scene) and, with ``--random-shapes``, random debris shapes. The
-  benchmark's recoloured stress set draws X-MAGICAL's named colours, which training never shows,
-  so it stays a test of generalisation. No label is added.
-* **Consistency** (``--consistency``): every clip is also drawn in a second random style; the
-  squared difference of the two views' frame rewards, over the batch's reward variance
-  (detached), is added to the loss: ``lambda_c * mean((f(o) - f(o'))^2) / Var f``.
+  scene's neutral colours). The benchmark's recoloured stress set draws X-MAGICAL's named
+  colours, which training never shows, so it stays a test of generalisation. No label is added.
 * **Scaling for SAC** (``--scale``): after training, the reward is mapped affinely so that the
   5th and 95th percentiles of its values on the training demos' frames fall on 0 and 1 (the
   range of the ground-truth reward); the two constants are recorded in the artefact.
+* ``--random-shapes``: random styles also draw random debris shapes.
+* **Consistency** (``--consistency``): ``consistency_frames`` frames of every clip are also drawn
+  in a second random style; the squared difference of the two drawings' rewards, over the
+  batch's reward variance (detached), is added to the loss: ``lambda_c * mean((f(o) - f(o'))^2) / Var f``.
+* **Within-demo ranking** (``--temporal``): later frames of demos that win most of their
+  preferences should score higher than earlier ones (``softplus(f(o_i) - f(o_j))`` for sampled
+  ``i < j``, weighted by the demo's win rate above one half); no label beyond the preferences.
+* ``--grey``: the reward reads frames in grey (luminance), so colour is no input at all.
 
 The labels are X-RLHF's: 5,000 cross-embodiment preference pairs over the training embodiments'
 mixed-quality demos; a trajectory's score is the mean of its frames' ``f(o)`` and the loss is
-``BCE(sigmoid(R1 - R2), p_first)`` (+ the consistency term). An optional within-demo ranking term
-(``--temporal``) asks later frames of demos that win most of their preferences to score higher
-than earlier ones (``softplus(f(o_i) - f(o_j))`` for sampled ``i < j``, weighted by the demo's
-win rate above one half); it uses no label beyond the preferences.
+``BCE(sigmoid(R1 - R2), p_first)``. Seed 0 on held-out MediumStick (clean / recoloured /
+near-miss Kendall's tau; X-RLHF's seed 0: 0.921 / 0.518 / 0.804): these defaults 0.871 / 0.802
+/ 0.769; ``--restyle 0.5`` with shapes and consistency 1: 0.714 / 0.714 / 0.127; consistency 1
+on clean frames alone: 0.755 / 0.749 / 0.469; ``--temporal 0.5``: 0.871 / 0.808 / 0.731;
+``--grey``: 0.862 / 0.798 / 0.755. Randomisation buys the recoloured tau at a cost in clean tau.
 
     python algorithms/xrlhf_robust.py --seed 0
-    python algorithms/xrlhf_robust.py --restyle 0 --consistency 0 --seed 0   # X-RLHF with scaling only
+    python algorithms/xrlhf_robust.py --restyle 0 --seed 0   # X-RLHF with the scaled reward only
 """
 
 from __future__ import annotations
@@ -64,24 +70,28 @@ class Args:
     """frame size in pixels the reward reads"""
     n_pairs: int = 5000
     """preference labels (pairs of demos of two different training embodiments)"""
-    iterations: int = 800
-    """gradient steps (800 x 10 pairs passes the 5,000 labels 1.6 times)"""
+    iterations: int = 1200
+    """gradient steps (1,200 x 10 pairs passes the 5,000 labels 2.4 times: randomised styles need more than 800)"""
     pairs_per_batch: int = 10
     """preference pairs per step, taken in the labeler's (random) order, cycling"""
     frames_per_video: int = 16
     """sorted uniformly sampled frames that score a demo"""
     lr: float = 1e-3
     """Adam learning rate (X-RLHF's 1e-3)"""
-    restyle: float = 0.5
+    restyle: float = 0.2
     """probability that a training clip is drawn in a random style of the method's own palette"""
-    random_shapes: bool = True
+    random_shapes: bool = False
     """random styles also draw random debris shapes (square, pentagon, star, circle)"""
-    consistency: float = 1.0
-    """weight of the consistency term (each clip also drawn in a second random style); 0: off"""
+    consistency: float = 0.0
+    """weight of the consistency term (some frames of each clip also drawn in a second random style); 0: off"""
+    consistency_frames: int = 4
+    """frames of each clip, evenly spread, that the consistency term draws in a second style"""
     temporal: float = 0.0
     """weight of the within-demo ranking term for demos that win most of their preferences; 0: off"""
     scale: bool = True
     """map the reward so its 5th/95th percentiles on training frames are 0 and 1"""
+    grey: bool = False
+    """the reward reads frames in grey (luminance in all three channels): colour is no longer an input"""
 
 
 PAPER = {"encoder": "resnet18", "frame_size": 112, "iterations": 4000}
@@ -114,6 +124,17 @@ def random_style(embodiment: str, rng: np.random.Generator, shapes: bool) -> Sce
         debris_colors=tuple(own_palette_colour(rng) for _ in range(NUM_DEBRIS)),
         goal_color=own_palette_colour(rng),
     )
+
+
+class Grey(nn.Module):
+    """uint8 frames ``(N, S, S, 3)`` -> their luminance (ITU-R 601) in all three channels, float ``(N, S, S, 3)``."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.register_buffer("weights", torch.tensor([0.299, 0.587, 0.114]))
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        return (frames.float() * self.weights).sum(-1, keepdim=True).expand(*frames.shape)
 
 
 class Pixels(nn.Module):
@@ -181,19 +202,27 @@ def win_rates(prefs: data.PreferenceLabels, n_videos: int) -> np.ndarray:
     return np.where(seen > 0, wins / np.maximum(seen, 1.0), 0.5)
 
 
-def clip_views(video: data.Episode, args: Args, rng: np.random.Generator, n_views: int) -> tuple[torch.Tensor, ...]:
-    """``n_views`` drawings ``(K, S, S, 3)`` uint8 of the same sorted sampled steps of ``video``.
+def consistency_steps(frames_per_video: int, n: int) -> np.ndarray:
+    """The ``n`` positions, evenly spread, among a clip's ``frames_per_video`` frames that get a second style."""
+    return np.unique(np.linspace(0, frames_per_video - 1, n).round().astype(np.int64))
 
-    The first view is the dataset's scene, or with probability ``restyle`` a random style; every
-    other view is a random style.
+
+def clip_views(video: data.Episode, args: Args, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The frames that score ``video`` ``(K, S, S, 3)``, and the consistency term's second drawing of some of them.
+
+    The first is the dataset's scene, or with probability ``restyle`` a random style; the second
+    (``None`` when the term is off) draws the steps at ``consistency_steps`` in another random style.
     """
     idx = sample_frame_indices(len(video.states), args.frames_per_video, rng)
-    styles = [SceneStyle(embodiment=video.embodiment)]
+    style = SceneStyle(embodiment=video.embodiment)
     if rng.random() < args.restyle:
-        styles[0] = random_style(video.embodiment, rng, args.random_shapes)
-    styles += [random_style(video.embodiment, rng, args.random_shapes) for _ in range(n_views - 1)]
-    states = video.states[idx]
-    return tuple(torch.from_numpy(get_renderer(s, args.frame_size).render_batch(states)) for s in styles)
+        style = random_style(video.embodiment, rng, args.random_shapes)
+    view = torch.from_numpy(get_renderer(style, args.frame_size).render_batch(video.states[idx]))
+    if args.consistency == 0:
+        return view, None
+    other = random_style(video.embodiment, rng, args.random_shapes)
+    steps = idx[consistency_steps(args.frames_per_video, args.consistency_frames)]
+    return view, torch.from_numpy(get_renderer(other, args.frame_size).render_batch(video.states[steps]))
 
 
 class ScaledReward(nn.Module):
@@ -233,9 +262,9 @@ def learn_reward(args: Args, device: str) -> method.LearnedReward:
     prefs = data.preference_pairs(videos, held_out=held_out, n_pairs=args.n_pairs, seed=args.run.seed, pairing="cross")
     rng = np.random.default_rng([args.run.seed, 0])
     winning = torch.from_numpy(np.clip(2.0 * win_rates(prefs, len(videos)) - 1.0, 0.0, None)).float()
-    n_views = 2 if args.consistency > 0 else 1
+    steps = consistency_steps(args.frames_per_video, args.consistency_frames)
 
-    reward = make_encoder(args, 1).to(device)
+    reward = (nn.Sequential(Grey(), make_encoder(args, 1)) if args.grey else make_encoder(args, 1)).to(device)
     optimizer = torch.optim.Adam(reward.parameters(), lr=args.lr)
     images = 0
     bar = tqdm(range(args.iterations), desc="Bradley-Terry (restyled)", unit="step", disable=not args.run.progress)
@@ -243,19 +272,19 @@ def learn_reward(args: Args, device: str) -> method.LearnedReward:
     for step in bar:
         rows = (step * args.pairs_per_batch + np.arange(args.pairs_per_batch)) % len(prefs)
         order = [int(i) for r in rows for i in (prefs.first[r], prefs.second[r])]
-        views = [clip_views(videos[i], args, rng, n_views) for i in order]
-        k = args.frames_per_video
-        frames = torch.cat([torch.cat(v) for v in zip(*views)]).to(device)  # view-major: (n_views * C * K, ...)
-        frame_rewards = reward(frames).squeeze(1).view(n_views, len(order), k)
-        scores = frame_rewards[0].mean(1)  # R(tau) per clip, on the first view
+        clips = [clip_views(videos[i], args, rng) for i in order]
+        frames = torch.cat([c[0] for c in clips] + [c[1] for c in clips if c[1] is not None]).to(device)
+        out = reward(frames).squeeze(1)
+        n, k = len(order), args.frames_per_video
+        frame_rewards = out[: n * k].view(n, k)
+        scores = frame_rewards.mean(1)  # R(tau) per clip
         p_first = torch.from_numpy(prefs.p_first[rows]).float().to(device)
         loss = bradley_terry_loss(scores[0::2], scores[1::2], p_first)
-        if n_views > 1:
-            loss = loss + args.consistency * consistency_loss(
-                frame_rewards[0].reshape(-1), frame_rewards[1].reshape(-1)
-            )
+        if args.consistency > 0:
+            other = out[n * k :].view(n, len(steps))
+            loss = loss + args.consistency * consistency_loss(frame_rewards[:, steps].reshape(-1), other.reshape(-1))
         if args.temporal > 0:
-            loss = loss + args.temporal * ranking_loss(frame_rewards[0], winning[order].to(device))
+            loss = loss + args.temporal * ranking_loss(frame_rewards, winning[order].to(device))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()

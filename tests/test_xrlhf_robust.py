@@ -90,3 +90,11 @@ def test_the_scaled_reward_maps_offset_and_width_affinely(robust):
     raw = robust.ScaledReward(head)(frames.float())
     scaled = robust.ScaledReward(head, offset=2.0, width=4.0)(frames.float())
     torch.testing.assert_close(scaled, (raw - 2.0) / 4.0)
+
+
+def test_grey_frames_carry_luminance_in_every_channel(robust):
+    frames = torch.tensor([[[[255, 0, 0], [0, 0, 255]]]], dtype=torch.uint8)
+    grey = robust.Grey()(frames)
+    assert grey.shape == frames.shape
+    torch.testing.assert_close(grey[0, 0, :, 0], torch.tensor([0.299 * 255, 0.114 * 255]))
+    assert (grey[..., 0] == grey[..., 1]).all() and (grey[..., 1] == grey[..., 2]).all()
