@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -15,10 +16,25 @@ from filelock import FileLock
 import mqme_bench
 from mqme_bench import sweep
 from mqme_bench.data import Episode
+from mqme_bench.protocol import PAPER
 
 DATA = Path(__file__).parent / "data"
 TINY_ID = "mqme-tiny-v0"
 ROOT = Path(__file__).resolve().parent.parent
+TINY_PROTOCOL = replace(
+    PAPER,
+    name="tiny",
+    total_steps=100,
+    learning_starts=50,
+    buffer_size=1000,
+    batch_size=16,
+    hidden_sizes=(16, 16),
+    learning_rate=1e-3,
+    eval_every=100,
+    eval_episodes=2,
+    checkpoint_every=100,
+)
+"""A 100-step SAC run (two evaluations, one checkpoint) for tests of the run machinery, not of learning."""
 
 
 @pytest.fixture(params=mqme_bench.ENV_IDS)

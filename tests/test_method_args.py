@@ -12,25 +12,13 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import TINY_PROTOCOL as TINY
 from torch import nn
 
 from mqme_bench import data, method, protocol
-from mqme_bench.protocol import PAPER, SMOKE, ProtocolConfig
+from mqme_bench.protocol import SMOKE, ProtocolConfig
 from mqme_bench.results import DatasetUsed, LabelsUsed, read_result, write_result
 
-TINY = replace(
-    PAPER,
-    name="tiny",
-    total_steps=100,
-    learning_starts=50,
-    buffer_size=1000,
-    batch_size=16,
-    hidden_sizes=(16, 16),
-    learning_rate=1e-3,
-    eval_every=100,
-    eval_episodes=2,
-    checkpoint_every=100,
-)
 MISSING_GPU = f"cuda:{torch.cuda.device_count() if torch.cuda.is_available() else 0}"
 """A CUDA device this machine lacks."""
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import TINY_PROTOCOL
 
 from mqme_bench import protocol
 from mqme_bench.data.dataset import Episode
@@ -17,19 +18,7 @@ from mqme_bench.metrics import reward_metrics
 from mqme_bench.protocol import PAPER, ProtocolConfig, config_for
 from mqme_bench.results import DatasetUsed, LabelsUsed, RewardInfo, read_result
 
-TINY = replace(
-    PAPER,
-    name="tiny",
-    total_steps=200,
-    learning_starts=50,
-    buffer_size=1000,
-    batch_size=16,
-    hidden_sizes=(16, 16),
-    learning_rate=1e-3,
-    eval_every=100,
-    eval_episodes=2,
-    checkpoint_every=100,
-)
+TINY = replace(TINY_PROTOCOL, total_steps=200)  # three evaluations: 0, 100, 200
 SIZE = 16
 
 

@@ -5,28 +5,13 @@ from __future__ import annotations
 import errno
 import os
 import re
-from dataclasses import replace
 from pathlib import Path
 
 import pytest
 import torch
+from conftest import TINY_PROTOCOL as TINY
 
 from mqme_bench import protocol
-from mqme_bench.protocol import PAPER
-
-TINY = replace(
-    PAPER,
-    name="tiny",
-    total_steps=100,
-    learning_starts=50,
-    buffer_size=1000,
-    batch_size=16,
-    hidden_sizes=(16, 16),
-    learning_rate=1e-3,
-    eval_every=100,
-    eval_episodes=2,
-    checkpoint_every=100,
-)
 
 
 @pytest.fixture(autouse=True, scope="module")
