@@ -254,7 +254,8 @@ def test_a_single_seed_so_far_is_shown_without_a_standard_error(tiny_board, tmp_
     for k in (1, 2, 3, 4):
         shutil.rmtree(board / f"xrlhf__{HELD_OUT}__quick-custom" / f"seed{k}")
     build.build(board, tmp_path / "out")
-    line = next(x for x in (tmp_path / "out" / "README.md").read_text().splitlines() if x.startswith("- `xrlhf`"))
+    group = (tmp_path / "out" / "README.md").read_text().split(f"## Held-out {HELD_OUT}")[1]  # not the aggregate's
+    line = next(x for x in group.splitlines() if x.startswith("- `xrlhf`"))
     assert line.startswith("- `xrlhf`: seed 0 (1 of 5); final eval_score ") and "±" not in line
     assert "one seed: no standard error yet" in (tmp_path / "out" / "index.html").read_text()
 

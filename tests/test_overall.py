@@ -17,7 +17,7 @@ def row(method: str, embodiment: str, finals: list[float], tau: float | None = N
                         reward_metrics=None if tau is None else SimpleNamespace(kendall_tau=tau))
         for s, f in enumerate(finals)
     ]  # fmt: skip
-    return SimpleNamespace(method=method, embodiment=embodiment, config=config, results=results,
+    return SimpleNamespace(method=method, embodiment=embodiment, config=config, results=results, complete=True,
                            labels="none" if tau is None else "5,000 preferences")  # fmt: skip
 
 

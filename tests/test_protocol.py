@@ -410,6 +410,9 @@ def test_tracking_mirrors_the_run_to_weights_and_biases_offline_with_its_code_an
     pytest.importorskip("wandb")
     monkeypatch.setenv("WANDB_MODE", "offline")
     monkeypatch.setenv("WANDB_SILENT", "true")
+    # The code W&B saves is the program that started the process: a method file when run from the command
+    # line; under pytest-xdist a worker has none, so name this file as the program.
+    monkeypatch.setenv("WANDB_PROGRAM", __file__)
     tracking = protocol.Tracking(project="test")
     result = _run(tmp_path, config=replace(TINY, total_steps=100), tracking=tracking, capture_video=True)
     runs = list((tmp_path / "wandb").glob("offline-run-*"))

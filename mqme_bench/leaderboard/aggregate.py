@@ -93,7 +93,8 @@ class MethodAggregate:
 
     Attributes:
         method: its name.
-        runs: runs counted (of ``len(seeds) * len(embodiments)``).
+        runs: runs counted (of ``len(seeds) * len(embodiments)``): normalised, so on an embodiment with references.
+        present: runs in the input (counted or not), and ``embodiments`` those they hold out.
         complete: every (embodiment, seed) run is in.
         final, efficiency: the estimators on each scale (over the runs there are; None if none).
         matrix_final, matrix_efficiency: the normalised ``(seeds, embodiments)`` matrices (NaN where missing).
@@ -102,6 +103,8 @@ class MethodAggregate:
 
     method: str
     runs: int
+    present: int
+    embodiments: tuple[str, ...]
     complete: bool
     final: Summary | None
     efficiency: Summary | None
@@ -150,10 +153,18 @@ def _summary(matrix: NDArray[np.float64]) -> Summary | None:
     return Summary.of(matrix)
 
 
-def aggregate(runs: Iterable[RunScore], embodiments: Sequence[str], seeds: Sequence[int]) -> list[MethodAggregate]:
-    """Every method of ``runs`` over ``embodiments`` x ``seeds``: complete ones by IQM (best first), then the rest."""
+def aggregate(
+    runs: Iterable[RunScore],
+    embodiments: Sequence[str],
+    seeds: Sequence[int],
+    reference_runs: Iterable[RunScore] | None = None,
+) -> list[MethodAggregate]:
+    """Every method of ``runs`` over ``embodiments`` x ``seeds``: complete ones by IQM (best first), then the rest.
+
+    The references come from ``reference_runs`` (default: the ``random`` and ``gt_sac`` runs of ``runs``).
+    """
     runs = list(runs)
-    refs = references(runs, embodiments)
+    refs = references(runs if reference_runs is None else reference_runs, embodiments)
     out = []
     for method in sorted({r.method for r in runs}):
         mine = [r for r in runs if r.method == method]
@@ -164,10 +175,13 @@ def aggregate(runs: Iterable[RunScore], embodiments: Sequence[str], seeds: Seque
             values = [r.tau for r in mine if r.embodiment == emb and r.tau is not None]
             if values:
                 taus.append(float(np.mean(values)))
+        held = [(r.embodiment, r.seed) for r in mine if r.embodiment in embodiments and r.seed in seeds]
         out.append(
             MethodAggregate(
                 method=method,
                 runs=int((~np.isnan(final)).sum()),
+                present=len(set(held)),
+                embodiments=tuple(e for e in embodiments if any(h[0] == e for h in held)),
                 complete=not np.isnan(final).any(),
                 final=_summary(final),
                 efficiency=_summary(efficiency),

@@ -71,7 +71,8 @@ def overall(rows: Sequence[Row], config: str) -> Overall | None:
     labels = {}
     for row in sorted(mine, key=lambda r: r.embodiment):
         labels.setdefault(row.method, row.labels)
-    return Overall(config, agg.aggregate(run_scores(mine), HELD_OUT, SEED_RANGE), labels)
+    references = run_scores([r for r in mine if r.complete and r.method in agg.REFERENCE_METHODS])
+    return Overall(config, agg.aggregate(run_scores(mine), HELD_OUT, SEED_RANGE, references), labels)
 
 
 def _interval(summary: agg.Summary | None) -> str:
@@ -104,9 +105,12 @@ def so_far(ov: Overall) -> list[tuple[str, str]]:
     total = len(HELD_OUT) * len(SEED_RANGE)
     lines = []
     for m in ov.unranked:
-        embs = [e for j, e in enumerate(HELD_OUT) if not np.isnan(m.matrix_final[:, j]).all()]
-        score = "" if m.final is None else f"; IQM of the normalised final score so far {m.final.iqm:.1f}"
-        lines.append((m.method, f"{m.runs} of {total} runs (held-out {', '.join(embs) or 'none'}){score}"))
+        line = f"{m.present} of {total} runs (held-out {', '.join(m.embodiments) or 'none'})"
+        if m.runs < m.present:
+            line += f"; {m.present - m.runs} on held-out embodiments without complete reference rows, not normalised"
+        if m.final is not None:
+            line += f"; IQM of the normalised final score so far {m.final.iqm:.1f}"
+        lines.append((m.method, line))
     return lines
 
 
