@@ -18,7 +18,7 @@
 set -euo pipefail
 MAIN=$(cd "$(dirname "$0")/.." && pwd)
 REWARDS_COMMIT=${REWARDS_COMMIT:-879001f1ca5e9014a23533cda978ca2e3604abe2}
-RUN_COMMIT=${RUN_COMMIT:-5c9fcb955ef2973b07f14db4b3bfcea645df6e02}  # has gt_dense_sac.py, label_study.py, xrlhf_1k
+RUN_COMMIT=${RUN_COMMIT:-4078b21b387fd94eb37ff814945cfee19ca82ae1}  # has gt_dense_sac.py, label_study.py, xrlhf_1k
 PYTHON=${PYTHON:-python}
 if [ "${1:-}" = rewards ]; then
   GRID_COMMIT=$REWARDS_COMMIT WT=${GRID_WORKTREE:-$(dirname "$MAIN")/mqme-grid-worktree}
