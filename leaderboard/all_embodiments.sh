@@ -26,6 +26,7 @@ else
   GRID_COMMIT=$RUN_COMMIT WT=${RUN_WORKTREE:-$(dirname "$MAIN")/mqme-run-worktree}
 fi
 if [ ! -d "$WT" ]; then
+  git -C "$MAIN" worktree prune  # a worktree folder removed since is no longer registered
   git -C "$MAIN" worktree add --detach "$WT" "$GRID_COMMIT"
 fi
 [ "$(git -C "$WT" rev-parse HEAD)" = "$(git -C "$MAIN" rev-parse "$GRID_COMMIT")" ] \
