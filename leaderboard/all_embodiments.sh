@@ -31,7 +31,7 @@ if [ ! -d "$WT" ]; then
 fi
 [ "$(git -C "$WT" rev-parse HEAD)" = "$(git -C "$MAIN" rev-parse "$GRID_COMMIT")" ] \
   || { echo "$WT is not at $GRID_COMMIT" >&2; exit 1; }
-export WT PYTHONPATH=$WT MQME_GRID_ROOT=$MAIN/leaderboard/results
+export WT MAIN PYTHONPATH=$WT MQME_GRID_ROOT=$MAIN/leaderboard/results
 LEARNED=(xirl xirl_mixed goal_classifier xrlhf xprefs xtriplets xirl_buckets)
 NULL_ROWS=(pixel_distance nearest_goal untrained_distance untrained_scalar)
 HOLDOUTS=(gripper shortstick longstick)
@@ -40,6 +40,21 @@ for dataset in mqme-sweep-v0 mqme-sweep-expert-v0 mqme-sweep-nearmiss-v0; do
   "$PYTHON" -m mqme_bench.cli dataset build "$dataset" >/dev/null
 done
 
+rewards_cell() {  # seed, held-out embodiment, method: the reward stage, its stress metrics, the README's tables
+  "$PYTHON" "$WT/leaderboard/reward_grid.py" --root "$MQME_GRID_ROOT" --embodiment "$2" --seeds "$1" \
+    --methods "$3" --jobs 1 --commit
+  "$PYTHON" "$WT/leaderboard/stress_metrics.py" --root "$MQME_GRID_ROOT" --methods "$3" --embodiment "$2" \
+    --seed "$1" --commit
+  flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables
+}
+readme_tables() {  # the README's reward tables follow each cell: a test holds them to the committed results
+  PYTHONPATH=$MAIN "$PYTHON" "$MAIN/leaderboard/reward_table.py" --readme "$MAIN/README.md" >/dev/null  # the checkout's code
+  git -C "$MAIN" commit -q --only -m "README: the reward tables with the grid's newest cells" -- README.md >/dev/null 2>&1 \
+    || true
+}
+export -f rewards_cell readme_tables
+export PYTHON
+
 case "${1:-}" in
   rewards)
     # One cell per line, seed-major so that seed 0 of every (method, embodiment) lands first.
@@ -47,12 +62,7 @@ case "${1:-}" in
       for emb in "${HOLDOUTS[@]}"; do
         for method in "${LEARNED[@]}" "${NULL_ROWS[@]}"; do echo "$seed $emb $method"; done
       done
-    done | xargs -P 2 -L 1 bash -c '
-      set -e
-      "$0" "$WT/leaderboard/reward_grid.py" --root "$MQME_GRID_ROOT" --embodiment "$2" --seeds "$1" \
-        --methods "$3" --jobs 1 --commit
-      "$0" "$WT/leaderboard/stress_metrics.py" --root "$MQME_GRID_ROOT" --methods "$3" --embodiment "$2" \
-        --seed "$1" --commit' "$PYTHON"
+    done | xargs -P 2 -L 1 bash -c 'rewards_cell "$@"' _
     ;;
   rl)
     for seed in 0 1 2 3 4; do
