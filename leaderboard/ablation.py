@@ -1,0 +1,136 @@
+"""The ablation of ``algorithms/xrlhf_robust.py``: each ingredient on and off, scored like Table 1.
+
+Every variant is the method file with one flag changed from its defaults, trained on held-out
+MediumStick (quick config), seeds 0-4, and scored on the 400 held-out test demos (``reward.json``)
+and on the stress sets (``stress.json``: recoloured, near-miss, the training embodiments' test
+demos; ``leaderboard/stress_metrics.py``). Cells are written to
+``<root>/<variant>/mediumstick/quick/seed<k>/`` and committed one by one with ``--commit``.
+The ``defaults`` variant is the reward-quality grid's own cell
+(``leaderboard/results/xrlhf_robust/mediumstick/quick/``), not rerun.
+
+    python leaderboard/ablation.py --jobs 2 --commit
+    python leaderboard/ablation.py --table        # the README's Markdown table from the cells there are
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Final
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from reward_grid import ROOT, command, commit, finished, repository
+from stress_metrics import stress, write_json
+
+METHOD: Final = "xrlhf_robust"
+HELD_OUT: Final = "mediumstick"
+VARIANTS: Final[dict[str, tuple[str, ...]]] = {  # variant -> the flags that differ from the file's defaults
+    "defaults": (),
+    "no-restyle": ("--restyle", "0"),  # X-RLHF with the longer schedule and the scaled reward
+    "restyle-0.5": ("--restyle", "0.5"),
+    "random-shapes": ("--random-shapes",),
+    "consistency-0.1": ("--consistency", "0.1"),
+    "temporal-0.5": ("--temporal", "0.5"),
+    "grey": ("--grey",),
+}
+"""Each ingredient on or off, one at a time (``--scale`` changes no tau: it is an RL-only choice)."""
+GRID: Final = ROOT / "leaderboard" / "results"
+COLUMNS: Final = ("clean", "recoloured_test", "nearmiss_test")
+
+
+def cell(root: Path, variant: str, seed: int) -> Path:
+    if variant == "defaults":
+        return GRID / METHOD / HELD_OUT / "quick" / f"seed{seed}"
+    return root / variant / HELD_OUT / "quick" / f"seed{seed}"
+
+
+def run(root: Path, jobs: int, do_commit: bool, variants: list[str]) -> None:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
+    repo = repository(root) if do_commit else None
+
+    def one(job: tuple[str, int]) -> str:
+        variant, seed = job
+        out = cell(root, variant, seed)
+        started = time.perf_counter()
+        if not finished(out):
+            argv = [sys.executable, *command(METHOD, seed, HELD_OUT, "quick", out)[1:], *VARIANTS[variant],
+                    "--torch-threads", "1"]  # fmt: skip
+            done = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True)
+            if done.returncode != 0:
+                return f"{variant} seed {seed}: FAILED\n{done.stderr[-2000:]}"
+            if repo is not None:
+                message = f"Ablation of {METHOD}: {variant} seed {seed} (quick, held-out {HELD_OUT})"
+                commit(repo, [out / "reward.json", out / "reward.onnx"], message)
+        if not (out / "stress.json").is_file():
+            write_json(out / "stress.json", stress(out / "reward.onnx", HELD_OUT))
+            if repo is not None:
+                commit(repo, [out / "stress.json"], f"Stress metrics: {METHOD} {variant} seed {seed} (quick)")
+        return f"{variant} seed {seed}: {time.perf_counter() - started:.0f} s"
+
+    with ThreadPoolExecutor(jobs) as pool:
+        for line in pool.map(one, [(v, s) for s in range(5) for v in variants]):
+            print(line, flush=True)
+
+
+def scores(root: Path, variant: str) -> dict[str, list[float]]:
+    """Each column's tau over the variant's finished seeds (a seed counts once both files are there)."""
+    from mqme_bench.results import read_result
+
+    out: dict[str, list[float]] = {c: [] for c in COLUMNS}
+    for seed in range(5):
+        path = cell(root, variant, seed)
+        if not (finished(path) and (path / "stress.json").is_file()):
+            continue
+        metrics = json.loads((path / "stress.json").read_text())["metrics"]
+        out["clean"].append(read_result(path / "reward.json").reward_metrics.kendall_tau)
+        for column in COLUMNS[1:]:
+            out[column].append(metrics[column]["kendall_tau"])
+    return out
+
+
+def table(root: Path) -> str:
+    """Markdown: one row per variant, mean ± sd of each tau column and the seeds counted."""
+    lines = ["| variant | flags | clean tau | recoloured tau | near-miss tau | seeds |", "|---|---|---|---|---|---|"]
+    for variant, flags in VARIANTS.items():
+        values = scores(root, variant)
+        n = len(values["clean"])
+        if n == 0:
+            continue
+
+        def fmt(xs: list[float]) -> str:
+            return f"{np.mean(xs):.3f} ± {np.std(xs, ddof=1):.3f}" if len(xs) > 1 else f"{xs[0]:.3f}"
+
+        shown = " ".join(flags) or "(the file's defaults)"
+        lines.append(f"| {variant} | `{shown}` | " + " | ".join(fmt(values[c]) for c in COLUMNS) + f" | {n} |")
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--root", type=Path, default=ROOT / "leaderboard" / "ablation")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated, from " + ", ".join(VARIANTS))
+    parser.add_argument("--commit", action="store_true", help="commit each finished cell in the root's repository")
+    parser.add_argument("--table", action="store_true", help="print the Markdown table of the cells there are")
+    args = parser.parse_args()
+    if args.table:
+        print(table(args.root))
+        return 0
+    variants = args.variants.split(",")
+    unknown = sorted(set(variants) - set(VARIANTS))
+    if unknown:
+        parser.error(f"unknown variants {unknown}; choose from {', '.join(VARIANTS)}")
+    run(args.root, args.jobs, args.commit, variants)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
