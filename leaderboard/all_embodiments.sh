@@ -5,6 +5,8 @@
 #   leaderboard/all_embodiments.sh rl        # the RL stage, seed 0 of every (method, embodiment), then seed 1, ...
 #   leaderboard/all_embodiments.sh extra     # the label-budget and teacher studies (reward stages), then the
 #                                            # gt_dense_sac and xrlhf_1k rows on MediumStick (RL), seed by seed
+#   leaderboard/all_embodiments.sh robust    # xrlhf_robust on MediumStick: its reward stages (Table 1), then its
+#                                            # RL stages on one core beside its ablation (leaderboard/ablation.py)
 #
 # Resumable: rerun it and finished cells are skipped, killed RL runs resume from their checkpoints.
 # Every finished cell is committed on its own (results, stress metrics, submissions and the
@@ -17,8 +19,10 @@
 # tests/test_golden.py pins the numbers. Two cells at a time (one per core), each one thread.
 set -euo pipefail
 MAIN=$(cd "$(dirname "$0")/.." && pwd)
-REWARDS_COMMIT=${REWARDS_COMMIT:-879001f1ca5e9014a23533cda978ca2e3604abe2}
-RUN_COMMIT=${RUN_COMMIT:-4078b21b387fd94eb37ff814945cfee19ca82ae1}  # has gt_dense_sac.py, label_study.py, xrlhf_1k
+# Both hold every method file byte for byte as the MediumStick submissions' (879001f began the reward stages),
+# plus gt_dense_sac.py, xrlhf_robust.py (frozen from here on), label_study.py and ablation.py.
+REWARDS_COMMIT=${REWARDS_COMMIT:-443af998058e43667991a0cc330facd698268a7c}
+RUN_COMMIT=${RUN_COMMIT:-443af998058e43667991a0cc330facd698268a7c}
 PYTHON=${PYTHON:-python}
 if [ "${1:-}" = rewards ]; then
   GRID_COMMIT=$REWARDS_COMMIT WT=${GRID_WORKTREE:-$(dirname "$MAIN")/mqme-grid-worktree}
@@ -32,7 +36,7 @@ fi
 [ "$(git -C "$WT" rev-parse HEAD)" = "$(git -C "$MAIN" rev-parse "$GRID_COMMIT")" ] \
   || { echo "$WT is not at $GRID_COMMIT" >&2; exit 1; }
 export WT MAIN PYTHONPATH=$WT MQME_GRID_ROOT=$MAIN/leaderboard/results
-LEARNED=(xirl xirl_mixed goal_classifier xrlhf xprefs xtriplets xirl_buckets)
+LEARNED=(xirl xirl_mixed goal_classifier xrlhf xprefs xtriplets xirl_buckets xrlhf_robust)
 NULL_ROWS=(pixel_distance nearest_goal untrained_distance untrained_scalar)
 HOLDOUTS=(gripper shortstick longstick)
 
@@ -81,8 +85,17 @@ case "${1:-}" in
         --rebuild "$MAIN/leaderboard" --commit
     done
     ;;
+  robust)
+    for seed in 0 1 2 3 4; do echo "$seed mediumstick xrlhf_robust"; done | xargs -P 2 -L 1 bash -c 'rewards_cell "$@"' _
+    "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods xrlhf_robust --holdout mediumstick --seeds 0-4 \
+      --config quick --jobs 1 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
+      --reuse-rewards "$MQME_GRID_ROOT" --rebuild "$MAIN/leaderboard" --commit &
+    "$PYTHON" "$WT/leaderboard/ablation.py" --root "$MAIN/leaderboard/ablation" --jobs 1 --commit \
+      --variants no-restyle,random-shapes,consistency-0.1,temporal-0.5,grey,restyle-0.5
+    wait
+    ;;
   *)
-    echo "usage: $0 rewards|rl|extra" >&2
+    echo "usage: $0 rewards|rl|extra|robust" >&2
     exit 2
     ;;
 esac
