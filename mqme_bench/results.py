@@ -155,8 +155,13 @@ class LabelsUsed:
 
     @classmethod
     def of(cls, type: str, labels: Any) -> LabelsUsed:
-        """From a labeler's output: anything with ``len()`` and ``params``."""
-        return cls(type=type, count=len(labels), params=labels.params)
+        """From a labeler's output: its ``n_labels`` (each output's docstring says what one label is) and ``params``.
+
+        ``len()`` can be the wrong count (``quality_buckets``'s output holds a few buckets of hundreds of
+        ratings), so it is read only from an output without ``n_labels``: one label per item.
+        """
+        count = labels.n_labels if hasattr(labels, "n_labels") else len(labels)
+        return cls(type=type, count=count, params=labels.params)
 
 
 def jsonable(value: Any) -> Any:

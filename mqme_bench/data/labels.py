@@ -1,7 +1,10 @@
 """Synthetic labelers over the training embodiments: preferences, ranked triplets, quality buckets, goal sets.
 
 Every labeler is deterministic given its seed and records its parameters in the returned labels
-(``params``, with ``labeler_version``), so a results file can say exactly what a method consumed. Every labeler
+(``params``, with ``labeler_version``), so a results file can say exactly what a method consumed. Every
+output also says how many labels it holds (``n_labels``, its docstring saying what one label is): what
+``results.LabelsUsed.of`` records, never ``len()`` (the buckets of ``quality_buckets`` are a few, the
+ratings behind them hundreds). Every labeler
 takes the ``held_out`` embodiment and refuses episode sets that contain it: the held-out
 embodiment can never appear in a training label.
 
@@ -154,6 +157,11 @@ class PreferenceLabels:
     def __len__(self) -> int:
         return len(self.first)
 
+    @property
+    def n_labels(self) -> int:
+        """Labels given: one per pair (a teacher's answer to "which of the two is better?")."""
+        return len(self.first)
+
 
 def _eligible_pairs(emb: NDArray[np.str_], q: NDArray[np.float64], pairing: str) -> int:
     """How many unordered pairs match ``pairing`` and differ in ``q``."""
@@ -248,6 +256,11 @@ class TripletLabels:
     def __len__(self) -> int:
         return len(self.best)
 
+    @property
+    def n_labels(self) -> int:
+        """Labels given: one per triplet (a ranking of its three episodes)."""
+        return len(self.best)
+
 
 def ranked_triplets(episodes: EpisodeSet, *, held_out: str, n_triplets: int, seed: int = 0) -> TripletLabels:
     """``n_triplets`` triplets of three distinct episodes, each sorted by quality, highest first.
@@ -282,8 +295,8 @@ def ranked_triplets(episodes: EpisodeSet, *, held_out: str, n_triplets: int, see
 class BucketLabels(Sequence):
     """Ordinal quality buckets: ``buckets[b]`` indexes the labelled ``EpisodeSet``, bucket 0 the lowest quality.
 
-    A sequence of its buckets (``labels[b]``, ``len(labels)`` buckets); ``n_labelled`` episodes
-    were given a bucket (the human-effort count: one ordinal rating each).
+    A sequence of its buckets (``labels[b]``, ``len(labels)`` buckets); ``n_labels`` episodes
+    were given a bucket (the human-effort count: one ordinal rating each), not ``len(labels)``.
     """
 
     buckets: tuple[NDArray[np.int64], ...]
@@ -296,8 +309,14 @@ class BucketLabels(Sequence):
         return self.buckets[b]
 
     @property
-    def n_labelled(self) -> int:
+    def n_labels(self) -> int:
+        """Labels given: one per episode put in a bucket (an ordinal quality rating), summed over the buckets."""
         return sum(len(b) for b in self.buckets)
+
+    @property
+    def n_labelled(self) -> int:
+        """``n_labels``, by the name method files recorded it with before ``LabelsUsed.of`` read ``n_labels``."""
+        return self.n_labels
 
 
 def quality_buckets(
@@ -359,6 +378,11 @@ class GoalSet:
     params: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
+        return len(self.states)
+
+    @property
+    def n_labels(self) -> int:
+        """Labels given: one per goal state (a successful expert demo's final state, marked as a goal)."""
         return len(self.states)
 
     def frames(self, size: int | tuple[int, int] = 112) -> NDArray[np.uint8]:
