@@ -12,16 +12,23 @@ present) and prints two tables for one held-out embodiment and config, and a thi
 3. ``--readme`` only (``transfer_table``): per method, Kendall's tau on each held-out
    embodiment's test demos and the mean over embodiments, with the stress sets' means.
 
+``--readme README.md`` writes each table between its markers wherever they are: in that file and in
+every ``docs/*.md`` beside it (``<!-- reward-table:start -->`` ... ``<!-- reward-table:end -->`` holds
+tables 1 and 2, ``<!-- reward-transfer:start -->`` ... ``<!-- reward-transfer:end -->`` table 3), and
+names the files it changed.
+
     python leaderboard/reward_table.py --embodiment mediumstick --config quick
-    python leaderboard/reward_table.py --readme README.md      # replace the table between its markers
+    python leaderboard/reward_table.py --readme README.md      # README.md and docs/*.md, by marker
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import statistics
 import sys
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, Final
 
@@ -187,12 +194,45 @@ def transfer_table(root: Path, config: str) -> str:
     return "\n".join(rows) + "\n"
 
 
-def _replace_block(doc: str, name: str, text: str) -> str:
-    start, end = f"<!-- {name}:start -->\n", f"<!-- {name}:end -->"
-    if start not in doc or end not in doc:
-        raise SystemExit(f"the README has no {start.strip()} ... {end} markers")
-    head, rest = doc.split(start, 1)
-    return head + start + text + rest[rest.index(end) :]
+def blocks(root: Path, embodiment: str, config: str) -> dict[str, str]:
+    """The text of every generated block, by marker name: tables 1 and 2, and table 3."""
+    return {"reward-table": table(root, embodiment, config), "reward-transfer": transfer_table(root, config)}
+
+
+def _markers(name: str) -> re.Pattern[str]:
+    return re.compile(rf"(<!-- {re.escape(name)}:start -->\n).*?(<!-- {re.escape(name)}:end -->)", re.DOTALL)
+
+
+def marked_files(readme: Path, names: Iterable[str]) -> list[Path]:
+    """``readme`` and every ``docs/*.md`` beside it that hold the markers of one of the blocks ``names``."""
+    candidates = [readme, *sorted((readme.parent / "docs").glob("*.md"))]
+    return [p for p in candidates if any(_markers(n).search(p.read_text()) for n in names)]
+
+
+def replace_blocks(doc: str, texts: dict[str, str]) -> str:
+    """``doc`` with the text between each ``<!-- <name>:start -->`` / ``<!-- <name>:end -->`` pair replaced."""
+    for name, text in texts.items():
+        doc = _markers(name).sub(lambda m, text=text: m.group(1) + text + m.group(2), doc)
+    return doc
+
+
+def write_blocks(readme: Path, texts: dict[str, str]) -> list[Path]:
+    """Rewrite every marked block of ``readme`` and ``docs/*.md`` beside it; the files that changed.
+
+    Raises ``SystemExit`` naming the markers of a block that no file holds.
+    """
+    docs = {p: p.read_text() for p in marked_files(readme, texts)}
+    missing = [n for n in texts if not any(_markers(n).search(d) for d in docs.values())]
+    if missing:
+        where = f"{readme} and {readme.parent / 'docs'}/*.md"
+        raise SystemExit(f"{where} hold no <!-- {missing[0]}:start --> ... <!-- {missing[0]}:end --> markers")
+    changed = []
+    for path, doc in docs.items():
+        new = replace_blocks(doc, texts)
+        if new != doc:
+            path.write_text(new)
+            changed.append(path)
+    return changed
 
 
 def main() -> int:
@@ -200,16 +240,18 @@ def main() -> int:
     parser.add_argument("--root", type=Path, default=ROOT / "leaderboard" / "results")
     parser.add_argument("--embodiment", default="mediumstick")
     parser.add_argument("--config", default="quick")
-    parser.add_argument("--readme", type=Path, help="write the tables between the reward-table markers of this file")
+    parser.add_argument(
+        "--readme", type=Path, help="write the tables between their markers in this file and in the docs/*.md beside it"
+    )
     args = parser.parse_args()
-    text = table(args.root, args.embodiment, args.config)
     if args.readme is None:
-        print(text, end="")
+        print(table(args.root, args.embodiment, args.config), end="")
         return 0
-    doc = _replace_block(args.readme.read_text(), "reward-table", text)
-    doc = _replace_block(doc, "reward-transfer", transfer_table(args.root, args.config))
-    args.readme.write_text(doc)
-    print(f"wrote the reward-quality tables into {args.readme}")
+    changed = write_blocks(args.readme, blocks(args.root, args.embodiment, args.config))
+    if changed:
+        print(f"wrote the reward-quality tables into {', '.join(map(str, changed))}")
+    else:
+        print(f"the reward-quality tables in {args.readme} and the docs/*.md beside it are up to date")
     return 0
 
 
