@@ -6,7 +6,7 @@
 #   leaderboard/all_embodiments.sh extra     # the label-budget and teacher studies (reward stages), then the
 #                                            # gt_dense_sac and xrlhf_1k rows on MediumStick (RL), seed by seed
 #   leaderboard/all_embodiments.sh robust    # xrlhf_robust on MediumStick: its reward stages (Table 1), then its
-#                                            # RL stages on one core beside its ablation (leaderboard/ablation.py)
+#                                            # RL stages, on one core beside its ablation (leaderboard/ablation.py)
 #
 # Resumable: rerun it and finished cells are skipped, killed RL runs resume from their checkpoints.
 # Every finished cell is committed on its own (results, stress metrics, submissions and the
@@ -53,8 +53,8 @@ rewards_cell() {  # seed, held-out embodiment, method: the reward stage, its str
 }
 readme_tables() {  # the README's reward tables follow each cell: a test holds them to the committed results
   PYTHONPATH=$MAIN "$PYTHON" "$MAIN/leaderboard/reward_table.py" --readme "$MAIN/README.md" >/dev/null  # the checkout's code
-  git -C "$MAIN" commit -q --only -m "README: the reward tables with the grid's newest cells" -- README.md >/dev/null 2>&1 \
-    || true
+  git -C "$MAIN" commit -q --only -m "README, docs/methods.md: the reward tables with the grid's newest cells" \
+    -- README.md docs/methods.md >/dev/null 2>&1 || true
 }
 export -f rewards_cell readme_tables
 export PYTHON
@@ -86,12 +86,15 @@ case "${1:-}" in
     done
     ;;
   robust)
-    for seed in 0 1 2 3 4; do echo "$seed mediumstick xrlhf_robust"; done | xargs -P 2 -L 1 bash -c 'rewards_cell "$@"' _
-    "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods xrlhf_robust --holdout mediumstick --seeds 0-4 \
-      --config quick --jobs 1 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
-      --reuse-rewards "$MQME_GRID_ROOT" --rebuild "$MAIN/leaderboard" --commit &
+    # One core: the reward stages (Table 1's row), then the RL stages; the other: the ablation's reward stages.
+    {
+      for seed in 0 1 2 3 4; do echo "$seed mediumstick xrlhf_robust"; done | xargs -P 1 -L 1 bash -c 'rewards_cell "$@"' _
+      "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods xrlhf_robust --holdout mediumstick --seeds 0-4 \
+        --config quick --jobs 1 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
+        --reuse-rewards "$MQME_GRID_ROOT" --rebuild "$MAIN/leaderboard" --commit
+    } &
     "$PYTHON" "$WT/leaderboard/ablation.py" --root "$MAIN/leaderboard/ablation" --jobs 1 --commit \
-      --variants no-restyle,random-shapes,consistency-0.1,temporal-0.5,grey,restyle-0.5
+      --variants no-restyle,random-shapes,consistency-0.1,temporal-0.5,grey
     wait
     ;;
   *)
