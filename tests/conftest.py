@@ -1,9 +1,12 @@
-"""Shared fixtures: the registered env ids, short seeded rollouts, and a tiny leaderboard made by the sweep."""
+"""Shared fixtures: the registered env ids, short seeded rollouts, method files run in this process, and a tiny
+leaderboard made by the sweep (a test that needs it is ``slow``: the sweep runs 15 cells in subprocesses)."""
 
 from __future__ import annotations
 
 import json
+import runpy
 import shutil
+import sys
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -11,6 +14,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from filelock import FileLock
 
 import mqme_bench
@@ -21,6 +25,7 @@ from mqme_bench.protocol import PAPER
 DATA = Path(__file__).parent / "data"
 TINY_ID = "mqme-tiny-v0"
 ROOT = Path(__file__).resolve().parent.parent
+ALGORITHMS = ROOT / "algorithms"
 TINY_PROTOCOL = replace(
     PAPER,
     name="tiny",
@@ -37,6 +42,14 @@ TINY_PROTOCOL = replace(
 """A 100-step SAC run (two evaluations, one checkpoint) for tests of the run machinery, not of learning."""
 
 
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """A test that needs ``tiny_board`` is ``slow``: the board is 15 sweep cells, each its own process."""
+    for item in items:
+        if "tiny_board" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.fixture(params=mqme_bench.ENV_IDS)
 def env_id(request: pytest.FixtureRequest) -> str:
     return request.param
@@ -49,6 +62,23 @@ def rollout(env: gym.Env, actions: np.ndarray, seed: int) -> list[tuple]:
     for a in actions:
         steps.append(env.step(a))
     return steps
+
+
+def run_script(script: Path, *argv: str) -> None:
+    """``python script *argv``, in this process: the file runs as ``__main__`` with ``sys.argv`` set.
+
+    The same code path as the command line (each method file's own ``__main__`` block, its ``paper``
+    and ``name`` included) without a fresh interpreter: torch, the ONNX exporter and the datasets stay
+    loaded, so a tiny run costs seconds. A non-zero exit raises ``SystemExit`` as the script exits;
+    the thread counts a run sets (``--torch-threads``) are put back afterwards.
+    """
+    threads, old_argv = torch.get_num_threads(), sys.argv
+    sys.argv = [str(script), *argv]
+    try:
+        runpy.run_path(str(script), run_name="__main__")
+    finally:
+        sys.argv = old_argv
+        torch.set_num_threads(threads)
 
 
 def play_up(embodiment: str, seed: int, episode_id: int, split: str = "train") -> Episode:

@@ -1,53 +1,36 @@
-"""Subprocess smoke runs of every ``algorithms/*.py`` with a tiny budget, from the command line a user types."""
+"""Every ``algorithms/*.py`` with a tiny budget: the reward stage, then SAC with the saved reward.
+
+The method tests are parametrised over the benchmark's own registry (``sweep.learned_methods``,
+the shipped methods plus every method file of one's own in ``algorithms/``, and the null rows), so
+a new ``algorithms/<name>.py`` is tested without being listed here. They run each file as its
+``__main__`` in this process (``conftest.run_script``: the same arguments, the same code path, no
+fresh interpreter); one file is run as a subprocess, from the command line a user types.
+"""
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
-from pathlib import Path
+from dataclasses import fields
 
 import numpy as np
 import pytest
+from conftest import ALGORITHMS, run_script
 
-from mqme_bench import data
+from mqme_bench import data, sweep
+from mqme_bench.method import SMOKE_METHOD_ARGS
 from mqme_bench.metrics import reward_metrics
+from mqme_bench.protocol import ProtocolConfig
 from mqme_bench.results import read_result
 from mqme_bench.rewards import load_reward
 
-ALGORITHMS = Path(__file__).resolve().parent.parent / "algorithms"
-TINY_SAC = [
-    "--embodiment", "longstick",
-    "--protocol.total-steps", "100",
-    "--protocol.learning-starts", "50",
-    "--protocol.batch-size", "16",
-    "--protocol.hidden-sizes", "16", "16",
-    "--protocol.eval-every", "50",
-    "--protocol.eval-episodes", "2",
-    "--protocol.checkpoint-every", "50",
-    "--torch-threads", "1",
-    "--no-progress",
-]  # fmt: skip
-LEARNED = {
-    "xirl": ("xirl.py", []),
-    "xirl_mixed": ("xirl.py", ["--data", "mqme"]),
-    "goal_classifier": ("goal_classifier.py", []),
-    "xrlhf": ("xrlhf.py", ["--n-pairs", "50"]),
-    "xprefs": ("xprefs.py", ["--n-pairs", "50", "--goal", "goalset"]),
-    "xtriplets": ("xtriplets.py", []),
-    "xirl_buckets": ("xirl_buckets.py", []),
-    "pixel_distance": ("pixel_distance.py", []),
-    "nearest_goal": ("null_rewards.py", ["--kind", "nearest_goal"]),
-    "untrained_distance": ("null_rewards.py", ["--kind", "untrained_distance"]),
-    "untrained_scalar": ("null_rewards.py", ["--kind", "untrained_scalar"]),
-}
-NO_ITERATIONS = {"pixel_distance", "nearest_goal", "untrained_distance", "untrained_scalar"}
-
-
-def _run(script: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(ALGORITHMS / script), *args], capture_output=True, text=True, timeout=600, check=False
-    )
+ROOT = ALGORITHMS.parent
+SMOKE_RUN = ("--config", "smoke", "--embodiment", "longstick", "--torch-threads", "1", "--no-progress")
+"""A seed of ``--config smoke`` (``protocol.SMOKE`` and ``method.SMOKE_METHOD_ARGS``) on held-out LongStick."""
+METHODS = [*sweep.learned_methods(ROOT), *sweep.NULL_ROWS]
+"""Every method that makes a reward: the shipped ones, one's own in ``algorithms/``, the null rows."""
+BRANCHES = {"xprefs": ("--goal", "goalset")}
+"""Flags that take a method down the branch the grid does not run (xprefs' goal from G*, not the origin)."""
 
 
 @pytest.fixture(scope="session")
@@ -57,85 +40,91 @@ def built() -> None:
     data.load_or_build(data.EXPERT_DATASET, split="test", embodiments=["longstick"], progress=False)
 
 
-def test_gt_sac_trains_with_a_tiny_budget_and_writes_its_result(tmp_path):
-    done = _run("gt_sac.py", *TINY_SAC, "--seed", "1", "--out-dir", str(tmp_path))
+def test_gt_sac_runs_as_a_script_with_a_tiny_budget_and_writes_its_result(tmp_path):
+    done = subprocess.run(
+        [sys.executable, str(ALGORITHMS / "gt_sac.py"), *SMOKE_RUN, "--seed", "1", "--out-dir", str(tmp_path)],
+        capture_output=True, text=True, timeout=600, check=False,
+    )  # fmt: skip
     assert done.returncode == 0, done.stderr
     result = read_result(tmp_path / "result.json")
     assert result.method == "gt_sac" and result.seed == 1 and result.reward.kind == "ground_truth"
-    assert result.config["name"] == "quick-custom" and [p.step for p in result.curve] == [0, 50, 100]
+    assert result.config["name"] == "smoke" and [p.step for p in result.curve] == [0, 50, 100]
     assert result.method_file is not None and result.method_file.path.endswith("gt_sac.py")
     assert "eval_score" in done.stdout
 
 
-def test_every_protocol_field_is_a_flag_with_its_docstring():
-    done = _run("gt_sac.py", "--help")
-    assert done.returncode == 0 and "the held-out embodiment" in done.stdout
-    from dataclasses import fields
-
-    from mqme_bench.protocol import ProtocolConfig
-
+def test_every_protocol_field_is_a_flag_with_its_docstring(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        run_script(ALGORITHMS / "gt_sac.py", "--help")
+    shown = capsys.readouterr().out
+    assert exit_.value.code == 0 and "the held-out embodiment" in shown
     for f in fields(ProtocolConfig):
         flag = f"--protocol.{f.name.replace('_', '-')}"
-        assert (flag in done.stdout) == (f.name != "name"), flag
-    assert "Adam learning rate of the actor" in done.stdout
+        assert (flag in shown) == (f.name != "name"), flag
+    assert "Adam learning rate of the actor" in shown
 
 
-def test_paper_preset_shows_the_paper_defaults_for_the_embodiment():
-    done = _run("gt_sac.py", "--config", "paper", "--embodiment", "longstick", "--help")
-    assert done.returncode == 0
-    flat = " ".join(done.stdout.split())
-    assert "(default: 75000)" in flat and "(default: 1024 1024)" in flat
+def test_paper_preset_shows_the_paper_defaults_for_the_embodiment(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        run_script(ALGORITHMS / "gt_sac.py", "--config", "paper", "--embodiment", "longstick", "--help")
+    flat = " ".join(capsys.readouterr().out.split())
+    assert exit_.value.code == 0 and "(default: 75000)" in flat and "(default: 1024 1024)" in flat
 
 
-def test_a_config_the_protocol_refuses_exits_with_the_flag_to_change(tmp_path):
-    done = _run("gt_sac.py", "--protocol.eval-every", "300", "--out-dir", str(tmp_path))
-    assert done.returncode != 0 and "Traceback" not in done.stderr
-    flat = " ".join(done.stderr.replace("│", " ").split())
+def test_a_config_the_protocol_refuses_exits_with_the_flag_to_change(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        run_script(ALGORITHMS / "gt_sac.py", "--protocol.eval-every", "300", "--out-dir", str(tmp_path))
+    err = capsys.readouterr().err
+    assert exit_.value.code != 0 and "Traceback" not in err
+    flat = " ".join(err.replace("│", " ").split())
     assert "Error parsing protocol: total_steps (50000) must be a multiple of eval_every (300)" in flat
 
 
 def test_random_policy_writes_the_reference_result(tmp_path):
-    done = _run("random_policy.py", "--embodiment", "longstick", "--out-dir", str(tmp_path))
-    assert done.returncode == 0, done.stderr
+    run_script(ALGORITHMS / "random_policy.py", "--embodiment", "longstick", "--out-dir", str(tmp_path))
     result = read_result(tmp_path / "result.json")
     assert result.method == "random" and result.reward.kind == "none" and len(result.curve) == 1
 
 
+def test_the_rl_stage_needs_a_learned_reward(tmp_path):
+    with pytest.raises(SystemExit, match="holds no learned reward"):
+        run_script(ALGORITHMS / "xrlhf.py", *SMOKE_RUN, "--stage", "rl", "--out-dir", str(tmp_path))
+
+
+def test_every_method_file_is_tested_here():
+    """Every file in ``algorithms/`` is one of the methods below or a reference row (ground truth, random)."""
+    files = {sweep.method_spec(m).file for m in METHODS}
+    references = {spec.file for spec in sweep.METHODS.values() if spec.reward != "learned"}
+    assert {p.name for p in ALGORITHMS.glob("*.py")} == files | references
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(LEARNED))
+@pytest.mark.parametrize("name", METHODS)
 def test_each_method_learns_a_portable_reward_then_trains_sac_with_it(name, built, tmp_path):
-    script, extra = LEARNED[name]
-    budget = [] if name in NO_ITERATIONS else ["--iterations", "3"]
-    common = [*TINY_SAC, *budget, "--out-dir", str(tmp_path), *extra]
-    done = _run(script, *common, "--stage", "reward")
-    assert done.returncode == 0, done.stderr
+    spec = sweep.method_spec(name)
+    common = [*spec.args, *BRANCHES.get(name, ()), *SMOKE_RUN, "--out-dir", str(tmp_path)]
+    run_script(ALGORITHMS / spec.file, *common, "--stage", "reward")
     record = read_result(tmp_path / "reward.json")
     assert record.method == name and record.stage == "reward" and record.curve == ()
     assert record.embodiment == "longstick" and record.dataset("train") and record.dataset("test_demos")
     assert record.labels and all(lb.params.get("held_out", "longstick") == "longstick" for lb in record.labels)
     assert record.reward.learning_images > 0 and record.reward_metrics.n_episodes == 400
-    # The artefact rescored in this process (no method code) gives the stored tau.
+    assert np.isfinite(record.reward.learning_wall_time_s)
+    # The method's own arguments are recorded: --config smoke's budget, unless a flag of the method's spec beats it.
+    given = {flag.removeprefix("--").replace("-", "_") for flag in spec.args if flag.startswith("--")}
+    for key, value in SMOKE_METHOD_ARGS.items():
+        if key in record.method_args and key not in given:
+            assert record.method_args[key] == value, key
+    if "n_pairs" in record.method_args:
+        assert record.labels[0].count == record.method_args["n_pairs"]
+    # The saved artefact rescored with no method code gives the stored tau.
     reward = load_reward(tmp_path / "reward.onnx")
     again = reward_metrics(reward, data.test_demos("longstick", progress=False))
     assert again.kendall_tau == pytest.approx(record.reward_metrics.kendall_tau, abs=1e-9)
     assert reward.sha256 == record.reward.artefact_sha256 and reward.frame_size == record.reward.frame_size
 
-    done = _run(script, *common, "--stage", "rl")
-    assert done.returncode == 0, done.stderr
+    run_script(ALGORITHMS / spec.file, *common, "--stage", "rl")
     result = read_result(tmp_path / "result.json")
     assert result.stage == "rl" and result.reward == record.reward and [p.step for p in result.curve] == [0, 50, 100]
     assert result.reward_metrics == record.reward_metrics and result.labels == record.labels
-
-
-def test_the_rl_stage_needs_a_learned_reward(tmp_path):
-    done = _run("xrlhf.py", *TINY_SAC, "--stage", "rl", "--out-dir", str(tmp_path))
-    assert done.returncode != 0 and "holds no learned reward" in done.stderr and "Traceback" not in done.stderr
-
-
-def test_results_record_the_methods_own_arguments(built, tmp_path):
-    done = _run("xrlhf.py", *TINY_SAC, "--iterations", "2", "--n-pairs", "20", "--stage", "reward",
-                "--out-dir", str(tmp_path))  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    doc = json.loads((tmp_path / "reward.json").read_text())
-    assert doc["method_args"]["n_pairs"] == 20 and doc["method_args"]["iterations"] == 2
-    assert doc["labels"][0]["count"] == 20 and np.isfinite(doc["reward"]["learning_wall_time_s"])
+    assert result.config["name"] == "smoke"

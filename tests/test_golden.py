@@ -11,7 +11,9 @@ change that moves them, a refactor, a dependency upgrade or the protocol itself,
 ``GOLDEN_PROTOCOL`` on purpose and record the new values beside the old, with the reason in the commit;
 a failing test prints the new value. Recorded on CPU (AMD EPYC) with torch 2.14.1, onnx 1.23.2,
 stable-baselines3 2.9.2 and numpy 2.4.6: each value came out the same in four fresh processes, two at
-commit b43aee7 and two in a working tree with other changes to the library.
+commit b43aee7 and two in a working tree with other changes to the library. The runs here are the method
+files run as ``__main__`` in the test process (``conftest.run_script``), after whatever else that process
+ran: the values must not depend on it (every run seeds its generators and sets its thread count itself).
 """
 
 from __future__ import annotations
@@ -19,18 +21,16 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
 import pytest
 import torch
+from conftest import ALGORITHMS, run_script
 
 pytestmark = pytest.mark.slow
 
 GOLDEN_PROTOCOL = 1
-ALGORITHMS = Path(__file__).resolve().parent.parent / "algorithms"
 # Frozen: the golden values belong to these flags (tests/test_algorithms.py's TINY_SAC on the day of recording).
 TINY_SAC = (
     "--embodiment", "longstick", "--seed", "0", "--device", "cpu", "--torch-threads", "1", "--no-progress",
@@ -59,14 +59,7 @@ MOVED = f"moved: bump GOLDEN_PROTOCOL (now {GOLDEN_PROTOCOL}) on purpose and rec
 
 
 def _run(script: str, *args: str) -> None:
-    done = subprocess.run(
-        [sys.executable, str(ALGORITHMS / script), *TINY_SAC, *args],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr
+    run_script(ALGORITHMS / script, *TINY_SAC, *args)
 
 
 def policy_digest(model_zip: Path) -> str:

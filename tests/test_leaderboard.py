@@ -289,6 +289,8 @@ def test_the_committed_leaderboard_is_what_build_makes_from_the_committed_submis
     assert build.differences(ROOT / "leaderboard" / "submissions", ROOT / "leaderboard") == []
 
 
+@pytest.mark.slow
+@pytest.mark.rescore
 def test_every_committed_submission_validates():
     folders = discover(ROOT / "leaderboard" / "submissions")
     assert folders, "no committed submissions"
