@@ -13,7 +13,9 @@ seeds, in a folder of plain files::
 regular file under a size limit, never through a link), JSON is parsed with depth limits and
 artefacts are only opened through ``mqme_bench.rewards.load_reward`` (ONNX, checksummed);
 nothing is unpickled or executed, and symbolic links, devices and unexpected files are
-refused. It checks:
+refused. The one file that is neither refused nor packed is the ``.lock`` a killed run leaves in its
+seed folder (a run removes its lock when it ends; a killed one cannot): ``validate`` ignores it and
+says so (``Submission.ignored``, and a line on stderr). It checks:
 
 * every results file against the current schema (``results.SCHEMA_VERSION``; older files are
   refused, not upgraded), finished and of the RL stage, in the folder of its seed;
@@ -42,6 +44,7 @@ import json
 import math
 import os
 import re
+import sys
 import tarfile
 import tempfile
 from collections.abc import Mapping, Sequence
@@ -73,6 +76,10 @@ MAX_ARTEFACT_BYTES: Final = 128 * 2**20
 METRIC_TOLERANCE: Final = 1e-4
 """Recomputed reward metrics must agree with the stored ones to this (ONNX round-off across CPUs)."""
 SEED_DIR: Final = re.compile(r"^seed(0|[1-9][0-9]{0,2})$")
+RUN_LOCK: Final = ".lock"
+"""The lock a run holds on its folder (``protocol.checkpoints.LOCK_FILE``, not imported: it pulls in torch)."""
+STALE_LOCK: Final = re.compile(rb"(process [0-9]{1,20})?")
+"""What a run writes in its lock: nothing yet, or ``process <pid>``."""
 REFERENCE_METHOD_FILES: Final = {"gt_sac": "algorithms/gt_sac.py", "random": "algorithms/random_policy.py"}
 """The reference rows and the shipped files (in the mqme-bench checkout) that alone may make them."""
 
@@ -91,13 +98,15 @@ class Submission:
     """A validated submission: its folder (resolved), manifest, results by seed, and the files validated.
 
     ``files`` maps each file's path in the folder (``seed0/result.json``) to the sha256 of the
-    bytes that were validated.
+    bytes that were validated: what ``pack`` archives. ``ignored`` says, one line each, what was
+    left out of both (a killed run's ``.lock``).
     """
 
     folder: Path
     manifest: Manifest
     results: dict[int, Result]
     files: dict[str, str] = field(default_factory=dict)
+    ignored: tuple[str, ...] = ()
 
     @property
     def method(self) -> str:
@@ -164,6 +173,7 @@ class _Problems:
         self.items: list[str] = []
         self.files: dict[str, str] = {}
         self.refused: set[Path] = set()
+        self.ignored: list[str] = []
 
     def add(self, where: str | Path, what: str) -> None:
         where = Path(where)
@@ -221,6 +231,8 @@ def _scan(folder: Path, problems: _Problems) -> dict[int, Path]:
                     refuse(ipath, "is a symbolic link: a submission holds plain files only")
                 elif not inner.is_file(follow_symlinks=False):
                     refuse(ipath, "not a regular file")
+                elif inner.name == RUN_LOCK:
+                    _check_run_lock(ipath, problems)
                 elif inner.name not in (RESULT_FILE, ARTEFACT_FILE):
                     problems.add(ipath, f"unexpected file: a seed folder holds {RESULT_FILE} and {ARTEFACT_FILE}")
         elif not entry.is_file(follow_symlinks=False):
@@ -228,6 +240,21 @@ def _scan(folder: Path, problems: _Problems) -> dict[int, Path]:
         elif entry.name != MANIFEST_FILE:
             problems.add(path, "unexpected file: a submission holds seed<k>/ folders and manifest.json")
     return seeds
+
+
+def _check_run_lock(path: Path, problems: _Problems) -> None:
+    """A seed folder's ``.lock``: ignored if it is one a killed run left, else a problem saying what it is."""
+    rel = path.relative_to(problems.folder)
+    try:
+        held = results.read_bytes(path, 64, follow=False)
+    except (OSError, ResultsError):
+        held = None  # too big to be a run's lock, or unreadable: refused below
+    if held is not None and STALE_LOCK.fullmatch(held):
+        problems.ignored.append(f"{rel}: ignored, not packed: the lock of a run that was killed (a run that ends "
+                                f"removes its own); `rm {path}` removes it")  # fmt: skip
+    else:
+        problems.add(path, f"unexpected file: {RUN_LOCK} is a run's lock, holding 'process <pid>' or nothing, and "
+                           f"this one holds something else; remove it (`rm {path}`)")  # fmt: skip
 
 
 def _read_result(path: Path, problems: _Problems) -> Result | None:
@@ -462,7 +489,9 @@ def validate(folder: str | os.PathLike, *, rescore: bool = True, seeds: int = SE
     if problems.items:
         raise SubmissionError(given, problems.items)
     assert manifest is not None
-    return Submission(folder, manifest, {r.seed: r for r in found.values()}, problems.files)
+    for line in problems.ignored:
+        print(f"{given}: {line}", file=sys.stderr)
+    return Submission(folder, manifest, {r.seed: r for r in found.values()}, problems.files, tuple(problems.ignored))
 
 
 def _short(value: str) -> str:
