@@ -69,13 +69,16 @@ def run_script(script: Path, *argv: str) -> None:
 
     The same code path as the command line (each method file's own ``__main__`` block, its ``paper``
     and ``name`` included) without a fresh interpreter: torch, the ONNX exporter and the datasets stay
-    loaded, so a tiny run costs seconds. A non-zero exit raises ``SystemExit`` as the script exits;
-    the thread counts a run sets (``--torch-threads``) are put back afterwards.
+    loaded, so a tiny run costs seconds. An exit with status 0 (``--help``) returns; any other exit raises
+    its ``SystemExit``. The thread count a run sets (``--torch-threads``) is put back afterwards.
     """
     threads, old_argv = torch.get_num_threads(), sys.argv
     sys.argv = [str(script), *argv]
     try:
         runpy.run_path(str(script), run_name="__main__")
+    except SystemExit as exit_:
+        if exit_.code not in (None, 0):
+            raise
     finally:
         sys.argv = old_argv
         torch.set_num_threads(threads)

@@ -90,6 +90,7 @@ def test_probability_of_improvement_and_profiles():
     np.testing.assert_array_equal(hi, profile)
 
 
+@pytest.mark.slow
 def test_the_estimators_agree_with_rliable_where_it_imports():
     rly = pytest.importorskip("rliable.library")
     metrics = pytest.importorskip("rliable.metrics")

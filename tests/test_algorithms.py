@@ -54,10 +54,9 @@ def test_gt_sac_runs_as_a_script_with_a_tiny_budget_and_writes_its_result(tmp_pa
 
 
 def test_every_protocol_field_is_a_flag_with_its_docstring(capsys):
-    with pytest.raises(SystemExit) as exit_:
-        run_script(ALGORITHMS / "gt_sac.py", "--help")
+    run_script(ALGORITHMS / "gt_sac.py", "--help")
     shown = capsys.readouterr().out
-    assert exit_.value.code == 0 and "the held-out embodiment" in shown
+    assert "the held-out embodiment" in shown
     for f in fields(ProtocolConfig):
         flag = f"--protocol.{f.name.replace('_', '-')}"
         assert (flag in shown) == (f.name != "name"), flag
@@ -65,10 +64,9 @@ def test_every_protocol_field_is_a_flag_with_its_docstring(capsys):
 
 
 def test_paper_preset_shows_the_paper_defaults_for_the_embodiment(capsys):
-    with pytest.raises(SystemExit) as exit_:
-        run_script(ALGORITHMS / "gt_sac.py", "--config", "paper", "--embodiment", "longstick", "--help")
+    run_script(ALGORITHMS / "gt_sac.py", "--config", "paper", "--embodiment", "longstick", "--help")
     flat = " ".join(capsys.readouterr().out.split())
-    assert exit_.value.code == 0 and "(default: 75000)" in flat and "(default: 1024 1024)" in flat
+    assert "(default: 75000)" in flat and "(default: 1024 1024)" in flat
 
 
 def test_a_config_the_protocol_refuses_exits_with_the_flag_to_change(tmp_path, capsys):

@@ -1,21 +1,50 @@
-"""The command line: listing envs, recording a rollout, dataset commands' errors."""
+"""The command line: listing envs, recording a rollout, dataset commands' errors.
+
+Commands run through ``mqme_bench.cli.main`` in this process; ``python -m mqme_bench`` is run once as a
+subprocess, as a user types it.
+"""
 
 from __future__ import annotations
 
 import os
 import subprocess
 import sys
+from dataclasses import dataclass
 
 import imageio.v3 as iio
 import pytest
 
-
-def _cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "mqme_bench.cli", *args], capture_output=True, text=True, env=env)
+from mqme_bench.cli import main
 
 
-def test_envs_lists_the_four_environments():
-    out = _cli("envs")
+@dataclass
+class Done:
+    """What a command left: its exit status and what it printed."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+@pytest.fixture
+def cli(capsys: pytest.CaptureFixture[str]):
+    """``cli(*args)``: ``mqme-bench *args`` in this process (an exit through ``SystemExit`` is its status)."""
+
+    def run(*args: str) -> Done:
+        capsys.readouterr()
+        code, message = 0, ""
+        try:
+            code = main(list(args))
+        except SystemExit as exit_:  # as the interpreter exits: a message is printed, with status 1
+            code, message = (exit_.code, "") if exit_.code is None or isinstance(exit_.code, int) else (1, exit_.code)
+        out = capsys.readouterr()
+        return Done(code or 0, out.out, out.err + (f"{message}\n" if message else ""))
+
+    return run
+
+
+def test_envs_lists_the_four_environments(cli):
+    out = cli("envs")
     assert out.returncode == 0
     assert [line.split()[0] for line in out.stdout.splitlines()] == [
         "MQME-Sweep-Gripper-v0",
@@ -25,9 +54,9 @@ def test_envs_lists_the_four_environments():
     ]
 
 
-def test_render_records_a_rollout_and_prints_its_return(tmp_path):
+def test_render_records_a_rollout_and_prints_its_return(tmp_path, cli):
     out_path = tmp_path / "rollout.gif"
-    out = _cli(
+    out = cli(
         "render",
         "MQME-Sweep-LongStick-v0",
         "--out",
@@ -46,24 +75,22 @@ def test_render_records_a_rollout_and_prints_its_return(tmp_path):
     assert frames.shape[1:] == (64, 64, 3) and len(frames) > 10
 
 
-def test_render_rejects_an_unknown_video_format(tmp_path):
-    out = _cli("render", "MQME-Sweep-LongStick-v0", "--out", str(tmp_path / "x.avi"))
+def test_render_rejects_an_unknown_video_format(tmp_path, cli):
+    out = cli("render", "MQME-Sweep-LongStick-v0", "--out", str(tmp_path / "x.avi"))
     assert out.returncode != 0 and ".mp4 or .gif" in out.stderr
 
 
-def test_dataset_commands_explain_missing_data(tmp_path):
-    import os
-
-    env = {**os.environ, "MQME_DATA_DIR": str(tmp_path)}
-    out = _cli("dataset", "verify", "mqme-sweep-v0", env=env)
+def test_dataset_commands_explain_missing_data(tmp_path, cli, monkeypatch):
+    monkeypatch.setenv("MQME_DATA_DIR", str(tmp_path))
+    out = cli("dataset", "verify", "mqme-sweep-v0")
     assert out.returncode == 2
     assert str(tmp_path) in out.stderr and "mqme-bench dataset build mqme-sweep-v0" in out.stderr
-    out = _cli("dataset", "verify", "nope-v0", env=env)
+    out = cli("dataset", "verify", "nope-v0")
     assert out.returncode == 2 and "known datasets" in out.stderr
 
 
-def test_the_readme_rollout_shows_the_expert_sweeping_all_three_blocks(tmp_path):
-    out = _cli("render", "MQME-Sweep-MediumStick-v0", "--out", str(tmp_path / "rollout.gif"), "--size", "64")
+def test_the_readme_rollout_shows_the_expert_sweeping_all_three_blocks(tmp_path, cli):
+    out = cli("render", "MQME-Sweep-MediumStick-v0", "--out", str(tmp_path / "rollout.gif"), "--size", "64")
     assert out.returncode == 0, out.stderr
     assert "blocks in goal at the end: 3/3" in out.stdout
 
@@ -77,16 +104,12 @@ def test_the_readme_rollout_shows_the_expert_sweeping_all_three_blocks(tmp_path)
     ],
 )
 def test_bad_counts_and_seeds_get_one_line_errors(argv, message, capsys):
-    from mqme_bench.cli import main
-
     with pytest.raises(SystemExit):
         main(argv)
     assert message in capsys.readouterr().err
 
 
 def test_an_unwritable_output_fails_before_the_rollout(tmp_path):
-    from mqme_bench.cli import main
-
     folder = tmp_path / "looks-like.gif"
     folder.mkdir()
     with pytest.raises(SystemExit, match="is a folder"):
@@ -95,12 +118,15 @@ def test_an_unwritable_output_fails_before_the_rollout(tmp_path):
         main(["render", "MQME-Sweep-LongStick-v0", "--out", str(tmp_path / ("x" * 300 + ".gif"))])
 
 
-def test_python_dash_m_runs_the_command_line_and_every_help_shows_its_defaults():
+def test_python_dash_m_runs_the_command_line():
     top = subprocess.run([sys.executable, "-m", "mqme_bench", "--help"], capture_output=True, text=True)
     assert top.returncode == 0 and "usage: mqme-bench" in top.stdout
-    sweep = subprocess.run([sys.executable, "-m", "mqme_bench", "sweep", "--help"], capture_output=True, text=True)
-    assert "(default: 0-4)" in sweep.stdout and "(default: quick)" in sweep.stdout
-    render = _cli("render", "--help")
+
+
+def test_every_help_shows_its_defaults(cli):
+    sweep = cli("sweep", "--help")
+    assert sweep.returncode == 0 and "(default: 0-4)" in sweep.stdout and "(default: quick)" in sweep.stdout
+    render = cli("render", "--help")
     assert "(default: rollout.gif)" in render.stdout and "(default: 0)" in render.stdout
 
 
@@ -112,8 +138,6 @@ def test_reward_metrics_takes_no_progress_like_every_other_command():
 
 
 def test_an_mp4_without_the_video_extra_is_a_one_line_error_before_the_rollout(tmp_path, monkeypatch):
-    from mqme_bench.cli import main
-
     monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # makes `import imageio_ffmpeg` raise ImportError
     monkeypatch.setitem(sys.modules, "av", None)
     with pytest.raises(SystemExit, match=r'pip install "mqme-bench\[video\]"'):
@@ -122,8 +146,6 @@ def test_an_mp4_without_the_video_extra_is_a_one_line_error_before_the_rollout(t
 
 
 def test_a_rollout_video_is_written_with_the_umasks_permissions(tmp_path):
-    from mqme_bench.cli import main
-
     old = os.umask(0o027)
     try:
         main(["render", "MQME-Sweep-LongStick-v0", "--out", str(tmp_path / "r.gif"), "--size", "32"])

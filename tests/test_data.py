@@ -58,6 +58,7 @@ def test_shipped_cards_describe_the_papers_splits():
     assert expert.per_level == {"train": {3: 900}, "test": {3: 100}}
 
 
+@pytest.mark.slow
 def test_two_builds_give_the_same_manifest(tiny, tmp_path):
     card, _ = tiny
     again = build(TINY, root=tmp_path, check=False, progress=False, workers=2)  # workers do not change bytes
@@ -187,6 +188,7 @@ NEAR = DatasetCard(
 )
 
 
+@pytest.mark.slow
 def test_a_near_miss_set_holds_blocks_across_the_goals_edge_and_builds_the_same_twice(tmp_path, monkeypatch):
     from mqme_bench.data import build as build_module
     from mqme_bench.envs.geometry import blocks_across_goal_edge, blocks_in_goal
@@ -581,6 +583,7 @@ def test_a_load_parses_the_bytes_it_hashed_even_if_a_file_is_swapped_in_between(
         load(card, split="train", embodiments="longstick", root=tmp_path)
 
 
+@pytest.mark.slow
 def test_loads_during_a_force_rebuild_get_the_old_or_the_new_dataset_whole(tiny, tmp_path, monkeypatch):
     card, _ = tiny
     _copy(tiny, tmp_path)

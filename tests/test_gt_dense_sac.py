@@ -2,17 +2,13 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import ALGORITHMS, run_script
 
 from mqme_bench import protocol
 from mqme_bench.results import read_result
 
-ROOT = Path(__file__).resolve().parent.parent
 TINY = protocol.SMOKE
 
 
@@ -38,12 +34,8 @@ def test_a_learned_reward_cannot_be_dense(tmp_path):
 
 
 def test_gt_dense_sac_runs_as_a_ground_truth_row_scored_on_the_sparse_ground_truth(tmp_path):
-    done = subprocess.run(
-        [sys.executable, str(ROOT / "algorithms" / "gt_dense_sac.py"), "--config", "smoke", "--embodiment",
-         "longstick", "--seed", "2", "--out-dir", str(tmp_path), "--no-progress", "--torch-threads", "1"],
-        capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr
+    run_script(ALGORITHMS / "gt_dense_sac.py", "--config", "smoke", "--embodiment", "longstick", "--seed", "2",
+               "--out-dir", str(tmp_path), "--no-progress", "--torch-threads", "1")  # fmt: skip
     result = read_result(tmp_path / "result.json")
     assert result.method == "gt_dense_sac" and result.reward.kind == "ground_truth" and result.config["name"] == "smoke"
     assert all(0.0 <= p.eval_score <= 1.0 and p.eval_score * 3 == round(p.eval_score * 3) for p in result.curve)

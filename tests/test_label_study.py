@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import importlib.util
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from conftest import run_script
 
 from mqme_bench.results import read_result
 
@@ -38,12 +38,13 @@ def test_the_default_cells_are_the_reward_grids_own(study):
 
 
 @pytest.mark.slow
-def test_a_teacher_cell_runs_xrlhf_unchanged_with_the_teacher_in_its_labels(study, tmp_path):
+def test_a_teacher_cell_runs_xrlhf_unchanged_with_the_teacher_in_its_labels(study, tmp_path, monkeypatch):
     out = tmp_path / "cell"
-    command = study.argv("xrlhf", "myopic-0.9", 0, out)
+    python, script, *command = study.argv("xrlhf", "myopic-0.9", 0, out)
+    assert python == sys.executable
     command[command.index("mediumstick")] = "longstick"  # scored on LongStick's 50-step test demos: quicker
-    done = subprocess.run([*command, "--iterations", "2"], capture_output=True, text=True, timeout=600, cwd=ROOT)
-    assert done.returncode == 0, done.stderr
+    monkeypatch.chdir(ROOT)
+    run_script(Path(script), *command, "--iterations", "2")  # the cell's process, run in this one
     result = read_result(out / "reward.json")
     assert result.method == "xrlhf" and result.method_file.path == "algorithms/xrlhf.py"
     assert result.labels[0].params["teacher"]["gamma"] == 0.9 and result.labels[0].count == 5000

@@ -225,6 +225,7 @@ def test_a_run_removes_the_temporary_files_interrupted_writes_left(tmp_path, cap
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []  # the lock is gone too
 
 
+@pytest.mark.slow
 def test_a_killed_run_resumes_from_its_checkpoint_and_matches_an_uninterrupted_run(tmp_path):
     whole = _run(tmp_path / "whole")
     with pytest.raises(Crash):
@@ -382,6 +383,7 @@ def test_run_checks_its_arguments_before_training(tmp_path):
     assert not tmp_path.joinpath("result.json").exists()
 
 
+@pytest.mark.slow
 def test_capture_video_writes_one_evaluation_rollout_per_evaluation(tmp_path):
     import imageio.v3 as iio
 
@@ -406,6 +408,7 @@ def test_tensorboard_holds_cleanrls_scalars_and_the_hyperparameters(tmp_path):
     assert qf1 != qf2
 
 
+@pytest.mark.slow
 def test_tracking_mirrors_the_run_to_weights_and_biases_offline_with_its_code_and_videos(tmp_path, monkeypatch):
     pytest.importorskip("wandb")
     monkeypatch.setenv("WANDB_MODE", "offline")
@@ -443,6 +446,7 @@ def test_a_second_run_in_the_same_folder_fails_at_once_naming_the_first(tmp_path
     _run(tmp_path, config=replace(TINY, total_steps=100))  # free again once the holder is done
 
 
+@pytest.mark.slow
 def test_tensorboard_holds_each_evaluation_once_after_kills_and_resumes(tmp_path):
     import time
 

@@ -1,4 +1,7 @@
-"""The sweep: finished runs are skipped, a killed run resumes from its checkpoint, and the Ray backend runs a grid."""
+"""The sweep: finished runs are skipped, a killed run resumes from its checkpoint, and the Ray backend runs a grid.
+
+A test whose sweep runs a method file is ``slow``: every cell is a process of its own, as in a real grid.
+"""
 
 from __future__ import annotations
 
@@ -59,6 +62,7 @@ def test_a_dry_run_lists_the_grid_with_what_is_filed():
     )
 
 
+@pytest.mark.slow
 def test_finished_runs_are_skipped_and_a_failure_is_retried_once_then_reported(tmp_path):
     common = {"submissions": tmp_path / "subs", "runs": tmp_path / "runs", "repo": ROOT, "progress": False}
     cells = sweep.grid(["gt_sac"], ["longstick"], [0], "quick", _short(100, 50))
@@ -114,6 +118,7 @@ def _alive(pid: int) -> bool:
     return state not in ("Z", "X")  # a zombie has died, only its exit status is left
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads processes from Linux /proc")
 def test_a_killed_sweep_takes_its_cell_with_it_and_a_rerun_resumes_the_run_from_the_checkpoint(tmp_path):
     subs, runs = tmp_path / "subs", tmp_path / "runs"
@@ -146,6 +151,7 @@ def test_a_killed_sweep_takes_its_cell_with_it_and_a_rerun_resumes_the_run_from_
     assert result.status == "finished" and result.resumed_at and [p.step for p in result.curve][-1] == 300
 
 
+@pytest.mark.slow
 def test_the_ray_backend_runs_a_two_run_grid_on_a_local_ray(tmp_path):
     pytest.importorskip("ray")
     cells = sweep.grid(["gt_sac"], ["longstick"], [0, 1], "quick", _short(100, 50))
@@ -177,6 +183,7 @@ def test_filing_a_run_commits_it_with_the_rebuilt_table_even_when_plots_go(tmp_p
     assert left == "" and not list(out.glob("plots/*.png"))
 
 
+@pytest.mark.slow
 def test_the_sweep_reproduces_the_committed_random_row_from_scratch(tmp_path):
     committed = ROOT / "leaderboard" / "submissions" / "random__mediumstick__quick"
     cells = sweep.grid(["random"], ["mediumstick"], range(5), "quick")
@@ -190,6 +197,7 @@ def test_the_sweep_reproduces_the_committed_random_row_from_scratch(tmp_path):
         assert [getattr(new, k) for k in same] == [getattr(old, k) for k in same]
 
 
+@pytest.mark.slow
 def test_a_method_file_of_ones_own_is_swept_and_filed_as_a_submission(tmp_path):
     repo, subs = tmp_path / "repo", tmp_path / "subs"
     (repo / "algorithms").mkdir(parents=True)
@@ -208,6 +216,7 @@ def test_a_method_file_of_ones_own_is_swept_and_filed_as_a_submission(tmp_path):
     assert sub.results[0].method == "my_pixels"
 
 
+@pytest.mark.slow
 def test_a_method_file_of_ones_own_that_learns_no_reward_fails_with_what_is_missing(tmp_path):
     repo = tmp_path / "repo"
     (repo / "algorithms").mkdir(parents=True)
