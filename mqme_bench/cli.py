@@ -310,8 +310,19 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``mqme-bench`` parser: each command sets ``func``, which ``main`` calls with the parsed arguments."""
     parser = _Parser(prog="mqme-bench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
+    _add_env_commands(sub)
+    _add_dataset_commands(sub)
+    _add_reward_metrics_command(sub)
+    _add_sweep_command(sub)
+    _add_leaderboard_commands(sub)
+    return parser
+
+
+def _add_env_commands(sub: argparse._SubParsersAction) -> None:
+    """``envs`` (the registered ids), ``render`` (one rollout as a video), ``experts`` (their success rates)."""
     sub.add_parser("envs", help="list the registered environments").set_defaults(func=list_envs)
     render = sub.add_parser("render", help="record one rollout to an .mp4 or .gif and print its return")
     render.add_argument("env_id", choices=mqme_bench.ENV_IDS)
@@ -330,6 +341,9 @@ def build_parser() -> argparse.ArgumentParser:
     experts.add_argument("--seed", type=_non_negative, default=0, help="seed of the first episode")
     experts.set_defaults(func=_experts)
 
+
+def _add_dataset_commands(sub: argparse._SubParsersAction) -> None:
+    """``dataset build | verify | info | card | export``: a versioned dataset, from its card in ``datasets/``."""
     dataset = sub.add_parser("dataset", help="build, verify, describe or export a versioned dataset")
     ds = dataset.add_subparsers(dest="dataset_command", required=True)
     b = ds.add_parser("build", help="generate a dataset deterministically (checked against its manifest)")
@@ -364,6 +378,9 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--overwrite", action="store_true")
     x.set_defaults(func=_dataset_export)
 
+
+def _add_reward_metrics_command(sub: argparse._SubParsersAction) -> None:
+    """``reward-metrics``: a reward artefact scored on a held-out embodiment's test demos."""
     rm = sub.add_parser("reward-metrics", help="score a reward artefact (.onnx) on the held-out test demos")
     rm.add_argument("path", type=Path, help="a reward artefact, e.g. runs/xrlhf__mediumstick__quick__seed0/reward.onnx")
     rm.add_argument("--embodiment", choices=tuple(mqme_bench.EMBODIMENTS), default="mediumstick",
@@ -373,6 +390,9 @@ def build_parser() -> argparse.ArgumentParser:
     rm.add_argument("--no-progress", action="store_true", help="no progress bar while the demos load")
     rm.set_defaults(func=_reward_metrics)
 
+
+def _add_sweep_command(sub: argparse._SubParsersAction) -> None:
+    """``sweep``: methods x held-out embodiments x seeds, each finished run filed as a submission."""
     from mqme_bench.leaderboard.submission import SUBMISSIONS_DIR
 
     sw = sub.add_parser("sweep", help="run methods x held-out embodiments x seeds; file each run as a submission")
@@ -409,6 +429,11 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--commit", action="store_true", help="(maintainers) git-commit each filed run on its own")
     sw.set_defaults(func=_sweep)
 
+
+def _add_leaderboard_commands(sub: argparse._SubParsersAction) -> None:
+    """``leaderboard validate | schema | submit | build``: submissions checked, packed and aggregated."""
+    from mqme_bench.leaderboard.submission import SUBMISSIONS_DIR
+
     board = sub.add_parser("leaderboard", help="validate, pack and aggregate submissions; the JSON Schemas")
     lb = board.add_subparsers(dest="leaderboard_command", required=True)
     v = lb.add_parser("validate", help="check submission folders (schema, seeds, leakage, curves, rescored metrics)")
@@ -428,7 +453,6 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--rescore", action="store_true", help="also recompute every artefact's reward metrics")
     b.add_argument("--check", action="store_true", help="exit 1 if the files on disk differ from what build makes")
     b.set_defaults(func=_leaderboard_build)
-    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
