@@ -12,7 +12,9 @@ Two stages write results. ``stage: "reward"`` is a reward-learning run: no polic
 curve, the learned reward's quality on the held-out test demos in ``reward_metrics``.
 ``stage: "rl"`` is the protocol's SAC run (ground truth, learned reward or the random policy).
 
-Schema, version 2 (all keys required, no others):
+Schema, version 2 (all keys required, no others). The one declaration of it is ``RESULT``
+(``mqme_bench.jsonspec``): ``validate`` checks with it and ``mqme_bench.leaderboard.schema`` writes it
+as JSON Schema, so the two agree; this table lists its keys in its order.
 
 | key | type | content |
 |---|---|---|
@@ -55,6 +57,10 @@ labels it consumed (at least one kind) and a ``"test_demos"`` dataset with ``rew
 where present, are ints of at most ``MAX_CONFIG_COUNT``, and ``total_steps`` asks for at most
 ``MAX_EVALUATIONS`` evaluations after step 0. Every string is valid Unicode (no lone surrogate).
 
+Atomic writes are ``mqme_bench.atomic``'s and the provenance fields (``git_commit``, ``method_file``,
+``hardware``) ``mqme_bench.provenance``'s; both are offered here too (``results.write_atomic``,
+``results.git_state``, ...).
+
 ``eval_score`` is the mean over evaluation episodes of the final fraction of blocks in the goal
 (X-MAGICAL's ``eval_score``, in [0, 1]); ``eval_return`` the mean ground-truth return.
 """
@@ -62,17 +68,13 @@ where present, are ints of at most ``MAX_CONFIG_COUNT``, and ``total_steps`` ask
 from __future__ import annotations
 
 import errno
-import hashlib
 import json
 import math
 import os
-import platform
 import re
 import stat
-import subprocess
-import tempfile
-from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Final
@@ -80,9 +82,34 @@ from typing import Any, Final
 import numpy as np
 
 import mqme_bench
+from mqme_bench.atomic import current_umask as current_umask
+from mqme_bench.atomic import write_atomic
 from mqme_bench.data.cards import ID_PATTERN
 from mqme_bench.envs.embodiments import EMBODIMENTS
+from mqme_bench.jsonspec import (
+    Arr,
+    Bool,
+    Const,
+    Enum,
+    Int,
+    Json,
+    JsonObject,
+    Leaf,
+    Nullable,
+    Num,
+    Obj,
+    Rule,
+    Str,
+    is_int,
+    is_json_data,
+)
 from mqme_bench.metrics import RewardMetrics
+from mqme_bench.provenance import HARDWARE_KEYS, MethodFile
+from mqme_bench.provenance import git_state as git_state
+from mqme_bench.provenance import hardware_info as hardware_info
+from mqme_bench.provenance import installed_commit as installed_commit
+from mqme_bench.provenance import method_file_info as method_file_info
+from mqme_bench.provenance import package_checkout as package_checkout
 
 SCHEMA_VERSION: Final = 2
 CONFIG_COUNTS: Final = {
@@ -101,32 +128,6 @@ REWARD_KINDS: Final = ("ground_truth", "learned", "none")
 DATASET_ROLES: Final = ("train", "goal_set", "test_demos")
 NAME_PATTERN: Final = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 SHA256_PATTERN: Final = re.compile(r"^[0-9a-f]{64}$")
-HARDWARE_KEYS: Final = ("platform", "python", "cpu", "cpu_count", "device", "gpu", "torch", "torch_threads")
-REWARD_KEYS: Final = ("kind", "frame_size", "artefact_sha256", "learning_wall_time_s", "learning_images")
-TOP_KEYS: Final = (
-    "schema_version",
-    "status",
-    "method",
-    "stage",
-    "config",
-    "embodiment",
-    "seed",
-    "reward",
-    "datasets",
-    "labels",
-    "method_file",
-    "method_args",
-    "package_version",
-    "git_commit",
-    "git_dirty",
-    "curve",
-    "final",
-    "reward_metrics",
-    "wall_time_s",
-    "resumed_at",
-    "hardware",
-    "created",
-)
 
 
 class ResultsError(ValueError):
@@ -204,15 +205,6 @@ class DatasetUsed:
     @property
     def version(self) -> int:
         return _version(self.id)
-
-
-@dataclass(frozen=True)
-class MethodFile:
-    """The file that produced a result: ``path``, its ``sha256`` and whether git has it tracked and unmodified."""
-
-    path: str
-    sha256: str
-    git_clean: bool | None
 
 
 @dataclass(frozen=True)
@@ -335,232 +327,228 @@ def upgrade(data: Any, source: str = "result") -> Any:
     return {**out, **extra, "schema_version": 2}
 
 
-# ---- validation ------------------------------------------------------------------------------
+# ---- the schema: one declaration, checked here and written as JSON Schema (leaderboard.schema) ----
 
 
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_num(v: Any) -> bool:
-    return (_is_int(v) or isinstance(v, float)) and math.isfinite(v)
-
-
-def _is_json_data(v: Any) -> bool:
-    if isinstance(v, Mapping):
-        return all(isinstance(k, str) and _is_json_data(x) for k, x in v.items())
-    if isinstance(v, list):
-        return all(_is_json_data(x) for x in v)
-    return v is None or isinstance(v, (str, bool)) or _is_num(v)
-
-
-class _Checker:
-    """Collects problems as ``path: message`` lines."""
-
-    def __init__(self) -> None:
-        self.problems: list[str] = []
-
-    def fail(self, path: str, message: str) -> None:
-        self.problems.append(f"{path}: {message}")
-
-    def keys(self, obj: Any, path: str, required: Sequence[str]) -> bool:
-        if not isinstance(obj, Mapping):
-            self.fail(path, f"must be an object, got {type(obj).__name__}")
-            return False
-        missing = [k for k in required if k not in obj]
-        unknown = sorted(k for k in obj if k not in required)
-        if missing:
-            self.fail(path, f"missing key(s) {missing}")
-        if unknown:
-            self.fail(path, f"unknown key(s) {unknown}")
-        return not missing
-
-    def check(self, ok: bool, path: str, want: str, value: Any) -> bool:
-        if not ok:
-            self.fail(path, f"must be {want}, got {value!r}")
-        return ok
-
-
-def _check_curve(c: _Checker, curve: Any) -> None:
-    if not c.check(isinstance(curve, list), "curve", "a list", curve):
-        return
-    last = -1
+def _increasing_steps(curve: list[dict[str, Any]]) -> list[tuple[str, str]]:
+    out, last = [], -1
     for k, point in enumerate(curve):
-        path = f"curve[{k}]"
-        if not c.keys(point, path, ("step", "eval_score", "eval_return")):
-            continue
-        step, score, ret = point["step"], point["eval_score"], point["eval_return"]
-        if c.check(_is_int(step) and step >= 0, f"{path}.step", "an int >= 0", step):
-            c.check(step > last, f"{path}.step", f"greater than the previous step {last}", step)
-            last = step
-        c.check(_is_num(score) and 0 <= score <= 1, f"{path}.eval_score", "a number in [0, 1]", score)
-        c.check(_is_num(ret) and ret >= 0, f"{path}.eval_return", "a number >= 0", ret)
+        if point["step"] <= last:
+            out.append((f"[{k}].step", f"must be greater than the previous step {last}, got {point['step']}"))
+        last = point["step"]
+    return out
 
 
-def _check_metrics(c: _Checker, metrics: Any) -> None:
-    names = [f.name for f in fields(RewardMetrics)]
-    if metrics is None or not c.keys(metrics, "reward_metrics", names):
-        return
-    bounds = {"kendall_tau": (-1, 1), "pairwise_accuracy": (0, 1), "progress_correlation": (-1, 1)}
-    for name in names:
-        v, path = metrics[name], f"reward_metrics.{name}"
-        if name in bounds:
-            lo, hi = bounds[name]
-            c.check(v is None or (_is_num(v) and lo <= v <= hi), path, f"null or a number in [{lo}, {hi}]", v)
-        else:
-            c.check(_is_int(v) and v >= 0, path, "an int >= 0", v)
-
-
-def _check_config_counts(c: _Checker, config: Mapping[str, Any]) -> None:
-    """The config's counts (``CONFIG_COUNTS``) where present, and at most ``MAX_EVALUATIONS`` evaluations."""
-    for key, lo in CONFIG_COUNTS.items():
-        if key in config:
-            v, want = config[key], f"an int in [{lo}, {MAX_CONFIG_COUNT:,}]"
-            c.check(_is_int(v) and lo <= v <= MAX_CONFIG_COUNT, f"config.{key}", want, v)
+def _evaluations(config: Mapping[str, Any]) -> list[tuple[str, str]]:
     total, every = config.get("total_steps"), config.get("eval_every")
-    if _is_int(total) and _is_int(every) and 1 <= every <= total and total // every > MAX_EVALUATIONS:
-        c.fail("config.eval_every", f"{total:,} total_steps evaluated every {every:,} steps is {total // every + 1:,} "
-                                    f"evaluations; a result holds at most {MAX_EVALUATIONS + 1:,}")  # fmt: skip
+    if total is None or every is None or not 1 <= every <= total or total // every <= MAX_EVALUATIONS:
+        return []
+    return [("eval_every", f"{total:,} total_steps evaluated every {every:,} steps is {total // every + 1:,} "
+                           f"evaluations; a result holds at most {MAX_EVALUATIONS + 1:,}")]  # fmt: skip
 
 
-def _check_reward(c: _Checker, reward: Any) -> None:
-    if not c.keys(reward, "reward", REWARD_KEYS):
-        return
-    c.check(reward["kind"] in REWARD_KINDS, "reward.kind", f"one of {list(REWARD_KINDS)}", reward["kind"])
-    size = reward["frame_size"]
-    c.check(size is None or (_is_int(size) and size >= 8), "reward.frame_size", "null or an int >= 8", size)
-    sha = reward["artefact_sha256"]
-    ok = sha is None or (isinstance(sha, str) and bool(SHA256_PATTERN.match(sha)))
-    c.check(ok, "reward.artefact_sha256", "null or a sha256 hex digest", sha)
-    wall, images = reward["learning_wall_time_s"], reward["learning_images"]
-    c.check(wall is None or (_is_num(wall) and wall >= 0), "reward.learning_wall_time_s", "null or >= 0", wall)
-    c.check(images is None or (_is_int(images) and images >= 0), "reward.learning_images", "null or >= 0", images)
+def _version_of_id(dataset: Mapping[str, Any]) -> list[tuple[str, str]]:
+    want = _version(dataset["id"])
+    return (
+        []
+        if dataset["version"] == want
+        else [("version", f"must be {want} (the id's version), got {dataset['version']!r}")]
+    )
 
 
-def _check_datasets(c: _Checker, datasets: Any) -> list[str]:
-    """The roles present; every entry checked."""
-    roles: list[str] = []
-    if not c.check(isinstance(datasets, list), "datasets", "a list", datasets):
-        return roles
-    for k, d in enumerate(datasets):
-        path = f"datasets[{k}]"
-        if not c.keys(d, path, ("id", "version", "role")):
-            continue
-        ds_id = d["id"]
-        if c.check(isinstance(ds_id, str) and bool(ID_PATTERN.match(ds_id)), f"{path}.id", "an id like 'x-v0'", ds_id):
-            want = _version(ds_id)
-            c.check(d["version"] == want, f"{path}.version", f"{want} (the id's version)", d["version"])
-        if c.check(d["role"] in DATASET_ROLES, f"{path}.role", f"one of {list(DATASET_ROLES)}", d["role"]):
-            roles.append(d["role"])
-    return roles
+def _final_is_last(data: Mapping[str, Any]) -> list[tuple[str, str]]:
+    last = data["curve"][-1] if data["curve"] else None
+    return [] if data["final"] == last else [("final", f"must be the last curve point {last!r}, got {data['final']!r}")]
 
 
-def _check_labels(c: _Checker, labels: Any) -> None:
-    if not c.check(isinstance(labels, list), "labels", "a list", labels):
-        return
-    for k, lb in enumerate(labels):
-        if c.keys(lb, f"labels[{k}]", ("type", "count", "params")):
-            ok = isinstance(lb["type"], str) and bool(NAME_PATTERN.match(lb["type"]))
-            c.check(ok, f"labels[{k}].type", "a name like 'preferences' (letters, digits, _ . + -)", lb["type"])
-            c.check(_is_int(lb["count"]) and lb["count"] >= 0, f"labels[{k}].count", "an int >= 0", lb["count"])
-            c.check(isinstance(lb["params"], Mapping), f"labels[{k}].params", "an object", lb["params"])
-            c.check(_is_json_data(lb["params"]), f"labels[{k}].params", "strict JSON data", lb["params"])
+def _real_time(data: Mapping[str, Any]) -> list[tuple[str, str]]:
+    try:
+        datetime.fromisoformat(data["created"])
+    except ValueError:
+        return [("created", f"must be an ISO 8601 time, got {data['created']!r}")]
+    return []
 
 
-def _check_method_file(c: _Checker, method_file: Any) -> None:
-    if method_file is None or not c.keys(method_file, "method_file", ("path", "sha256", "git_clean")):
-        return
-    path, sha, clean = method_file["path"], method_file["sha256"], method_file["git_clean"]
-    c.check(isinstance(path, str) and path != "", "method_file.path", "a path", path)
-    c.check(isinstance(sha, str) and bool(SHA256_PATTERN.match(sha)), "method_file.sha256", "a sha256 digest", sha)
-    c.check(clean in (None, True, False), "method_file.git_clean", "null or a bool", clean)
+def _reward_stage(data: Mapping[str, Any]) -> list[tuple[str, str]]:
+    if data["stage"] != "reward":
+        return []
+    kind, curve = data["reward"]["kind"], data["curve"]
+    out = [] if kind == "learned" else [("reward.kind", f"must be 'learned' in a reward-stage result, got {kind!r}")]
+    if curve:
+        out.append(("curve", f"must be empty in a reward-stage result (no policy is trained), got {curve!r}"))
+    return out
 
 
-def _check_stage(c: _Checker, data: Mapping[str, Any], roles: list[str], provenance: bool) -> None:
-    get = data.get
-    stage, curve, reward = get("stage"), get("curve"), get("reward")
-    kind = reward.get("kind") if isinstance(reward, Mapping) else None
-    if not c.check(stage in STAGES, "stage", f"one of {list(STAGES)}", stage):
-        return
-    if stage == "reward":
-        c.check(kind == "learned", "reward.kind", "'learned' in a reward-stage result", kind)
-        c.check(curve == [], "curve", "empty in a reward-stage result (no policy is trained)", curve)
-    elif get("status") == "finished" and not (isinstance(curve, list) and curve):
-        c.fail("curve", "a finished result needs at least one evaluation")
-    if kind == "learned" and provenance:
-        if "train" not in roles:
-            c.fail("datasets", "a learned reward must name the dataset it was learned from (role 'train')")
-        if not get("labels"):
-            c.fail("labels", "a learned reward must record the labels it consumed")
-        if get("reward_metrics") is None or "test_demos" not in roles:
-            c.fail("reward_metrics", "a learned reward must be scored on the held-out test demos (role 'test_demos')")
-    elif kind != "learned" and get("reward_metrics") is not None:
-        c.fail("reward_metrics", f"must be null for a {kind} reward (only a learned reward is scored)")
+def _finished_rl(data: Mapping[str, Any]) -> list[tuple[str, str]]:
+    if data["stage"] == "rl" and data["status"] == "finished" and not data["curve"]:
+        return [("curve", "a finished result needs at least one evaluation")]
+    return []
+
+
+def _learned_provenance(data: Mapping[str, Any]) -> list[tuple[str, str]]:
+    if data["reward"]["kind"] != "learned":
+        return []
+    roles, out = {d["role"] for d in data["datasets"]}, []
+    if "train" not in roles:
+        out.append(("datasets", "a learned reward must name the dataset it was learned from (role 'train')"))
+    if not data["labels"]:
+        out.append(("labels", "a learned reward must record the labels it consumed"))
+    if data["reward_metrics"] is None or "test_demos" not in roles:
+        out.append(("reward_metrics", "a learned reward must be scored on the held-out test demos (role 'test_demos')"))
+    return out
+
+
+def _unscored(data: Mapping[str, Any]) -> list[tuple[str, str]]:
+    kind = data["reward"]["kind"]
+    if kind == "learned" or data["reward_metrics"] is None:
+        return []
+    return [("reward_metrics", f"must be null for a {kind} reward (only a learned reward is scored)")]
+
+
+def _when(conditions: Mapping[str, Any], then: Mapping[str, Any]) -> dict[str, Any]:
+    """JSON Schema: ``then`` (properties' schemas) applies where every key of ``conditions`` has its schema."""
+    return {"if": {"properties": dict(conditions), "required": list(conditions)}, "then": {"properties": dict(then)}}
+
+
+def _role(role: str) -> dict[str, Any]:
+    return {"contains": {"properties": {"role": {"const": role}}}}
+
+
+MAX_SEED_VALUE: Final = 2**63 - 1
+ISO_TIME: Final = r"^[0-9]{4}-[0-9]{2}-[0-9]{2}T[0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,6})?(Z|[+-][0-9]{2}:[0-9]{2})$"
+"""``created``: a date and a time to the second (fraction optional), with its UTC offset."""
+_BOUNDED_METRICS: Final = {"kendall_tau": (-1, 1), "pairwise_accuracy": (0, 1), "progress_correlation": (-1, 1)}
+_POINT: Final = Obj({"step": Int(0), "eval_score": Num(0, 1), "eval_return": Num(0)})
+_NAME: Final = NAME_PATTERN.pattern
+_LEARNED: Final = {"properties": {"kind": {"const": "learned"}}}
+_NOT_LEARNED: Final = {"properties": {"kind": {"not": {"const": "learned"}}}}
+_CONFIG: Final = Obj(
+    {"name": Str("a name like 'quick'", _NAME), **{k: Int(lo, MAX_CONFIG_COUNT) for k, lo in CONFIG_COUNTS.items()}},
+    required=("name",),
+    extra=Leaf(
+        "a JSON scalar or list",
+        lambda v: is_json_data(v) and not isinstance(v, Mapping),
+        {"type": ["number", "string", "boolean", "array", "null"]},
+    ),
+    rules=(Rule(("total_steps", "eval_every"), f"at most {MAX_EVALUATIONS:,} evaluations after step 0", _evaluations),),
+)
+_REWARD: Final = Obj(
+    {
+        "kind": Enum(REWARD_KINDS),
+        "frame_size": Nullable(Int(8)),
+        "artefact_sha256": Nullable(Str("a sha256 hex digest", SHA256_PATTERN.pattern)),
+        "learning_wall_time_s": Nullable(Num(0)),
+        "learning_images": Nullable(Int(0)),
+    }
+)
+_DATASET: Final = Obj(
+    {"id": Str("an id like 'x-v0'", ID_PATTERN.pattern), "version": Int(0), "role": Enum(DATASET_ROLES)},
+    rules=(Rule(("id", "version"), "version is the id's (x-v3: 3)", _version_of_id),),
+)
+_LABELS: Final = Obj(
+    {
+        "type": Str("a name like 'preferences' (letters, digits, _ . + -)", _NAME),
+        "count": Int(0),
+        "params": JsonObject("an object of strict JSON data"),
+    }
+)
+_METHOD_FILE: Final = Obj(
+    {
+        "path": Str("a path", min_length=1),
+        "sha256": Str("a sha256 digest", SHA256_PATTERN.pattern),
+        "git_clean": Nullable(Bool()),
+    }
+)
+_METRICS: Final = Obj(
+    {
+        f.name: Nullable(Num(*_BOUNDED_METRICS[f.name])) if f.name in _BOUNDED_METRICS else Int(0)
+        for f in fields(RewardMetrics)
+    }
+)
+LEARNED_PROVENANCE: Final = Rule(
+    ("reward", "datasets", "labels", "reward_metrics"),
+    "a learned reward names its 'train' dataset and its labels, and is scored on 'test_demos'",
+    _learned_provenance,
+    _when(
+        {"reward": _LEARNED},
+        {
+            "datasets": {"allOf": [_role("train"), _role("test_demos")]},
+            "labels": {"minItems": 1},
+            "reward_metrics": {"type": "object"},
+        },
+    ),
+)
+RESULT: Final = Obj(
+    {
+        "schema_version": Const(SCHEMA_VERSION),
+        "status": Enum(STATUSES),
+        "method": Str("a name like 'gt_sac'", _NAME),
+        "stage": Enum(STAGES),
+        "config": _CONFIG,
+        "embodiment": Enum(tuple(EMBODIMENTS), f"one of {sorted(EMBODIMENTS)}"),
+        "seed": Int(0, MAX_SEED_VALUE),
+        "reward": _REWARD,
+        "datasets": Arr(_DATASET),
+        "labels": Arr(_LABELS),
+        "method_file": Nullable(_METHOD_FILE),
+        "method_args": JsonObject(),
+        "package_version": Str("a string"),
+        "git_commit": Nullable(Str("a sha", r"^[0-9a-f]{40}$")),
+        "git_dirty": Nullable(Bool()),
+        "curve": Arr(_POINT, rules=(Rule((), "steps increase", _increasing_steps),)),
+        "final": Nullable(_POINT),
+        "reward_metrics": Nullable(_METRICS),
+        "wall_time_s": Num(0),
+        "resumed_at": Arr(Int(0)),
+        "hardware": Obj({k: Json() for k in HARDWARE_KEYS}),
+        "created": Str("an ISO 8601 time", ISO_TIME),
+    },
+    rules=(
+        Rule(("curve", "final"), "final is the last curve point (null if the curve is empty)", _final_is_last),
+        Rule(("created",), "created is a real time (no month 13)", _real_time),
+        Rule(
+            ("stage", "reward", "curve"),
+            "a reward-stage result has a learned reward and no curve",
+            _reward_stage,
+            _when({"stage": {"const": "reward"}}, {"reward": _LEARNED, "curve": {"maxItems": 0}}),
+        ),
+        Rule(
+            ("stage", "status", "curve"),
+            "a finished RL result has an evaluation",
+            _finished_rl,
+            _when({"stage": {"const": "rl"}, "status": {"const": "finished"}}, {"curve": {"minItems": 1}}),
+        ),
+        LEARNED_PROVENANCE,
+        Rule(
+            ("reward", "reward_metrics"),
+            "only a learned reward has reward_metrics",
+            _unscored,
+            _when({"reward": _NOT_LEARNED}, {"reward_metrics": {"type": "null"}}),
+        ),
+    ),
+)
+"""The results document of schema version ``SCHEMA_VERSION`` (the module docstring's table, key for key)."""
+_RESULT_V1: Final = replace(RESULT, rules=tuple(r for r in RESULT.rules if r is not LEARNED_PROVENANCE))
+"""A version 1 document, upgraded: what version 1 could not record (provenance) is not asked of it."""
 
 
 def validate(data: Any, source: str = "result") -> None:
-    """Check ``data`` against schema version ``SCHEMA_VERSION``; ``ResultsError`` listing every problem.
+    """Check ``data`` against ``RESULT`` (schema version ``SCHEMA_VERSION``); ``ResultsError`` listing every problem.
 
     Version 1 documents are checked as ``upgrade`` turns them into version 2.
     """
-    c = _Checker()
     if not isinstance(data, Mapping):
         raise ResultsError(f"{source}: a result must be a JSON object, got {type(data).__name__}")
     version = data.get("schema_version")
-    if not _is_int(version) or version not in READABLE_VERSIONS:
+    if not is_int(version) or version not in READABLE_VERSIONS:
         raise ResultsError(
             f"{source}: schema_version is {version!r}; this mqme-bench {mqme_bench.__version__} reads "
             f"{' and '.join(map(str, READABLE_VERSIONS))}"
         )
-    provenance = version >= 2
-    data = upgrade(data, source)
-    complete = c.keys(data, "(top level)", TOP_KEYS)
-    get = data.get
-    c.check(get("status") in STATUSES, "status", f"one of {list(STATUSES)}", get("status"))
-    method = get("method")
-    c.check(isinstance(method, str) and bool(NAME_PATTERN.match(method)), "method", "a name like 'gt_sac'", method)
-    config = get("config")
-    if c.check(isinstance(config, Mapping), "config", "an object", config):
-        name = config.get("name")
-        c.check(isinstance(name, str) and bool(NAME_PATTERN.match(name)), "config.name", "a name like 'quick'", name)
-        for k, v in config.items():
-            c.check(_is_json_data(v) and not isinstance(v, Mapping), f"config.{k}", "a JSON scalar or list", v)
-        _check_config_counts(c, config)
-    emb = get("embodiment")
-    c.check(isinstance(emb, str) and emb in EMBODIMENTS, "embodiment", f"one of {sorted(EMBODIMENTS)}", emb)
-    seed = get("seed")
-    c.check(_is_int(seed) and 0 <= seed <= MAX_SEED_VALUE, "seed", f"an int in [0, {MAX_SEED_VALUE}]", seed)
-    _check_reward(c, get("reward"))
-    roles = _check_datasets(c, get("datasets"))
-    _check_labels(c, get("labels"))
-    _check_method_file(c, get("method_file"))
-    args = get("method_args")
-    c.check(isinstance(args, Mapping) and _is_json_data(args), "method_args", "an object of JSON data", args)
-    c.check(isinstance(get("package_version"), str), "package_version", "a string", get("package_version"))
-    commit = get("git_commit")
-    c.check(commit is None or bool(re.fullmatch(r"[0-9a-f]{40}", str(commit))), "git_commit", "null or a sha", commit)
-    c.check(get("git_dirty") in (None, True, False), "git_dirty", "null or a bool", get("git_dirty"))
-    _check_curve(c, get("curve"))
-    curve, final = get("curve"), get("final")
-    last = curve[-1] if isinstance(curve, list) and curve else None
-    c.check(final == last, "final", f"the last curve point {last!r}", final)
-    _check_metrics(c, get("reward_metrics"))
-    _check_stage(c, data, roles, provenance)
-    wall = get("wall_time_s")
-    c.check(_is_num(wall) and wall >= 0, "wall_time_s", "a number >= 0", wall)
-    resumed = get("resumed_at")
-    ok = isinstance(resumed, list) and all(_is_int(s) and s >= 0 for s in resumed)
-    c.check(ok, "resumed_at", "a list of ints >= 0", resumed)
-    hardware = get("hardware")
-    if c.keys(hardware, "hardware", HARDWARE_KEYS):
-        c.check(_is_json_data(hardware), "hardware", "strict JSON data", hardware)
-    created = get("created")
-    try:
-        datetime.fromisoformat(created)
-    except (TypeError, ValueError):
-        c.fail("created", f"must be an ISO 8601 time, got {created!r}")
-    if c.problems or not complete:
-        raise ResultsError(f"{source} is not a valid result (schema {SCHEMA_VERSION}):\n  " + "\n  ".join(c.problems))
+    problems: list[str] = []
+    (RESULT if version >= 2 else _RESULT_V1).check(upgrade(data, source), "", problems)
+    if problems:
+        raise ResultsError(f"{source} is not a valid result (schema {SCHEMA_VERSION}):\n  " + "\n  ".join(problems))
 
 
 # ---- reading and writing ---------------------------------------------------------------------
@@ -570,7 +558,6 @@ MAX_RESULT_BYTES: Final = 16 * 2**20
 """Largest results file read (a paper-config curve is a few kB)."""
 MAX_DEPTH: Final = 32
 """Deepest nesting of JSON objects and lists accepted."""
-MAX_SEED_VALUE: Final = 2**63 - 1
 
 
 def _reject_constant(name: str) -> Any:
@@ -686,33 +673,6 @@ def write_result(result: Result, path: str | os.PathLike, overwrite: bool = Fals
     return path
 
 
-def write_atomic(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to a temporary file beside ``path``, sync it, then rename it over ``path``.
-
-    A reader never sees half a file; a link at ``path`` is replaced, never written through; the
-    file gets the umask's permissions (``mkstemp`` alone makes 0600).
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~current_umask())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def current_umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def check_writable(path: str | os.PathLike) -> None:
     """``FileExistsError`` unless ``path`` is absent or holds a running result (call before a long run)."""
     path = Path(path)
@@ -726,123 +686,3 @@ def check_writable(path: str | os.PathLike) -> None:
         raise FileExistsError(f"{path} exists and is not a valid result; remove it or pass overwrite=True") from err
     if status == "finished":
         raise FileExistsError(f"{path} holds a finished result; pass overwrite=True to replace it")
-
-
-# ---- provenance ------------------------------------------------------------------------------
-
-
-def package_checkout() -> Path | None:
-    """The root of the mqme-bench source checkout this package runs from, or None (an installed release).
-
-    It is the folder above the ``mqme_bench`` package when that folder holds this project's
-    ``pyproject.toml`` and a ``.git``: a virtual environment or a dependency inside someone
-    else's repository never makes that repository's commit ours.
-    """
-    root = Path(__file__).resolve().parent.parent
-    try:
-        if (root / ".git").exists() and 'name = "mqme-bench"' in (root / "pyproject.toml").read_text():
-            return root
-    except OSError:
-        pass
-    return None
-
-
-def _git(root: Path, *args: str) -> str:
-    done = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True, timeout=10)
-    return done.stdout
-
-
-def installed_commit() -> str | None:
-    """The commit pip recorded for an install from a git URL (``direct_url.json``'s ``vcs_info``), or None."""
-    from importlib import metadata
-
-    try:
-        text = metadata.distribution("mqme-bench").read_text("direct_url.json")
-        commit = json.loads(text or "{}").get("vcs_info", {}).get("commit_id")
-    except (metadata.PackageNotFoundError, ValueError, AttributeError):
-        return None
-    return commit if isinstance(commit, str) and re.fullmatch(r"[0-9a-f]{40}", commit) else None
-
-
-def git_state(root: str | os.PathLike | None = None) -> tuple[str | None, bool | None]:
-    """(commit, dirty) of the mqme-bench source this package runs from; (None, None) if unknown.
-
-    From a checkout (default: ``package_checkout()``): its HEAD, and dirty if it has uncommitted
-    changes or untracked files that are not ignored (other than ``ATOMIC_TEMP``'s). From an install
-    out of a git URL: the commit pip recorded (``installed_commit``), not dirty. A release install records None: its
-    ``package_version`` names it.
-    """
-    folder = Path(root) if root is not None else package_checkout()
-    if folder is None:
-        commit = installed_commit() if root is None else None
-        return (commit, False) if commit is not None else (None, None)
-    try:
-        commit = _git(folder, "rev-parse", "HEAD").strip()
-        status = _git(folder, "status", "--porcelain", "--untracked-files=normal")
-    except (OSError, subprocess.SubprocessError):
-        return None, None
-    changes = [line for line in status.splitlines() if line.strip() and not ATOMIC_TEMP.fullmatch(line)]
-    return commit, bool(changes)
-
-
-ATOMIC_TEMP: Final = re.compile(r'\?\? "?(?:.*/)?\.[^/]+\.[A-Za-z0-9_]{8}\.tmp"?')
-"""``git status --porcelain`` of an untracked temporary file ``write_atomic`` left when killed mid-write.
-
-Such a file is no part of the source (a leaderboard build removes those in its folders, a run those
-in its run folder), so it does not make a checkout dirty.
-"""
-
-
-def method_file_info(path: str | os.PathLike) -> MethodFile:
-    """The sha256 of ``path`` and whether it is tracked and unmodified in the package checkout (None outside it)."""
-    path = Path(path).resolve()
-    sha = hashlib.sha256(path.read_bytes()).hexdigest()
-    root = package_checkout()
-    if root is None or not path.is_relative_to(root):
-        return MethodFile(path=path.name, sha256=sha, git_clean=None)
-    rel = str(path.relative_to(root))
-    try:
-        tracked = _git(root, "ls-files", "--", rel).strip() == rel
-        changed = _git(root, "status", "--porcelain", "--", rel).strip() != ""
-    except (OSError, subprocess.SubprocessError):
-        return MethodFile(path=rel, sha256=sha, git_clean=None)
-    return MethodFile(path=rel, sha256=sha, git_clean=tracked and not changed)
-
-
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def hardware_info(device: str = "cpu") -> dict[str, Any]:
-    """What ran a job: OS, Python, CPU model and usable cores, torch version and threads, device, GPU.
-
-    torch is optional: without it ``torch`` and ``torch_threads`` are null.
-    """
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:
-        cores = os.cpu_count() or 0
-    info: dict[str, Any] = {
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "cpu": _cpu_name(),
-        "cpu_count": cores,
-        "device": device,
-        "gpu": None,
-        "torch": None,
-        "torch_threads": None,
-    }
-    try:
-        import torch
-    except ImportError:
-        return info
-    info["torch"], info["torch_threads"] = torch.__version__, torch.get_num_threads()
-    if device.startswith("cuda") and torch.cuda.is_available():
-        info["gpu"] = torch.cuda.get_device_name(torch.device(device))
-    return info
