@@ -1,5 +1,9 @@
 """The leaderboard's plots: one style per method, and each group's learning curves, final scores, P(improvement), tau.
 
+``plot_board`` draws every plot of a build, by file stem (``<group key>__<kind>``): each
+config's aggregate over held-out embodiments (``overall.plots``) and each ranked group's
+``plot_kinds``.
+
 Every method keeps one ``Style`` (colour, line style, marker) in every plot and every rebuild,
 so a reader tells methods apart by the line as well as the colour: the colours are Okabe and
 Ito's colour-blind-safe palette (2008) without its black, seven colours against four line
@@ -16,11 +20,11 @@ from typing import TYPE_CHECKING, Final
 
 import numpy as np
 
-from mqme_bench.leaderboard import stats
+from mqme_bench.leaderboard import overall, stats
 from mqme_bench.sweep import METHODS
 
 if TYPE_CHECKING:
-    from mqme_bench.leaderboard.build import Group
+    from mqme_bench.leaderboard.rows import Group
 
 PLOT_KINDS: Final = ("curves", "final", "improvement", "tau")
 OKABE_ITO: Final = (
@@ -64,6 +68,24 @@ def method_styles(methods: Iterable[str]) -> dict[str, Style]:
     }
     styles["random"] = Style(RANDOM_GREY, "--", "x")
     return {m: styles[m] for m in names}
+
+
+def plot_board(groups: Sequence[Group], overalls: Sequence[overall.Overall], seeds: int) -> dict[str, bytes]:
+    """Every plot of the leaderboard as PNG bytes, by file stem ``<key>__<kind>``: the aggregates', then the groups'.
+
+    Methods keep one style across all of them (``method_styles`` over every ranked method);
+    ``seeds`` is the seeds per ranked row, named in the groups' titles.
+    """
+    styles = method_styles(
+        [row.method for group in groups for row in group.ranked] + [m.method for ov in overalls for m in ov.ranked]
+    )
+    plots: dict[str, bytes] = {}
+    for ov in overalls:
+        plots.update({f"{ov.key}__{k}": v for k, v in overall.plots(ov, styles).items()})
+    for group in groups:
+        if group.ranked:
+            plots.update({f"{group.key}__{k}": v for k, v in plot_group(group, styles, seeds).items()})
+    return plots
 
 
 def plot_kinds(group: Group) -> tuple[str, ...]:
