@@ -52,7 +52,9 @@ rewards_cell() {  # seed, held-out embodiment, method: the reward stage, its str
   flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables
 }
 readme_tables() {  # the README's reward tables follow each cell: a test holds them to the committed results
-  PYTHONPATH=$MAIN "$PYTHON" "$MAIN/leaderboard/reward_table.py" --readme "$MAIN/README.md" >/dev/null  # the checkout's code
+  local table=$MAIN/scripts/reward_table.py  # the checkout's code (leaderboard/ held the scripts before scripts/)
+  [ -f "$table" ] || table=$MAIN/leaderboard/reward_table.py
+  PYTHONPATH=$MAIN "$PYTHON" "$table" --readme "$MAIN/README.md" >/dev/null
   git -C "$MAIN" commit -q --only -m "README, docs/methods.md: the reward tables with the grid's newest cells" \
     -- README.md docs/methods.md >/dev/null 2>&1 || true
 }
