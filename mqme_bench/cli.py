@@ -224,10 +224,10 @@ def _reward_metrics(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from mqme_bench import sweep
+    from mqme_bench import grid
 
-    cells = sweep.grid(sweep.parse_methods(args.methods, args.repo), sweep.parse_holdout(args.holdout),
-                       sweep.parse_seeds(args.seeds), args.config, args.method_args)  # fmt: skip
+    cells = grid.cells(grid.parse_methods(args.methods, args.repo), grid.parse_holdout(args.holdout),
+                       grid.parse_seeds(args.seeds), args.config, args.method_args)  # fmt: skip
     if args.jobs is not None and args.jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
     if args.dry_run:
@@ -235,15 +235,15 @@ def _sweep(args: argparse.Namespace) -> int:
 
         todo = []
         for c in cells:
-            done = seed_finished(args.submissions, c.method, c.embodiment, c.label, c.seed)
+            done = seed_finished(args.submissions, c.key)
             todo += [] if done else [c]
             print(f"{'filed' if done else 'to run':7s} {c.name}: {' '.join(c.command())}")
-        sweep.check_method_files(todo, Path(args.submissions), args.repo.resolve())
+        grid.check_method_files(todo, Path(args.submissions), args.repo.resolve())
         return 0
-    outcomes = sweep.sweep(
+    outcomes = grid.run(
         cells, submissions=args.submissions, runs=args.runs, repo=args.repo, backend=args.backend, jobs=args.jobs,
         address=args.address, reuse_rewards=args.reuse_rewards,
-        on_filed=sweep.after_filing(args.submissions, rebuild=args.rebuild, commit=args.commit),
+        on_filed=grid.after_filing(args.submissions, rebuild=args.rebuild, commit=args.commit),
     )  # fmt: skip
     counts = {s: sum(o.status == s for o in outcomes) for s in ("done", "skipped", "failed")}
     print(f"sweep of {len(cells)} runs: {counts['done']} ran, {counts['skipped']} skipped (filed, or in use), "

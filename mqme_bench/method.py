@@ -74,6 +74,7 @@ from mqme_bench.envs.embodiments import EMBODIMENTS, get_embodiment
 from mqme_bench.metrics import ground_truth_metrics, reward_metrics
 from mqme_bench.results import DatasetUsed, LabelsUsed, Result, RewardInfo
 from mqme_bench.rewards import ArtefactError, LoadedReward, load_reward, save_reward
+from mqme_bench.run_key import RUNS_DIR, RunKey
 
 __all__ = [
     "ARTEFACT_FILE",
@@ -257,7 +258,7 @@ def reward_dir(run: RunArgs, method: str) -> Path:
 
 
 def _default_dir(run: RunArgs, method: str, config: str) -> Path:
-    return Path("runs") / f"{method}__{get_embodiment(run.embodiment).name}__{config}__seed{run.seed}"
+    return RunKey(method, get_embodiment(run.embodiment).name, config, run.seed).run_dir()
 
 
 def _seed_everything(run: RunArgs) -> str:
@@ -385,7 +386,7 @@ def _no_reward(args: Any, name: str, folder: Path) -> str:
     )
     held_out = get_embodiment(run.embodiment).name
     candidates = {reward_dir(dataclasses.replace(run, out_dir=None), name)}
-    candidates |= set(Path("runs").glob(f"{name}__{held_out}__*__seed{run.seed}"))
+    candidates |= set(RUNS_DIR.glob(RunKey(name, held_out, "*", run.seed).name))  # any config's folder
     matching = sorted(str(c) for c in candidates if c != folder and _holds_reward_for(c, args, name))
     if matching:
         message += f"; a reward learned for this run is in {', '.join(matching)}: use it with --out-dir {matching[0]}"

@@ -18,7 +18,7 @@ import torch
 from filelock import FileLock
 
 import mqme_bench
-from mqme_bench import sweep
+from mqme_bench import grid
 from mqme_bench.data import Episode
 from mqme_bench.protocol import PAPER
 
@@ -137,8 +137,8 @@ def tiny_board(tmp_path_factory: pytest.TempPathFactory, worker_id: str) -> Path
                       "progress": False}  # fmt: skip
             seeds = range(5)
             for methods, extra in ((["random", "gt_sac"], TINY_SAC), (["xrlhf"], TINY_SAC + TINY_REWARD)):
-                cells = sweep.grid(methods, [HELD_OUT], seeds, "quick", extra)
-                outcomes = sweep.sweep(cells, **common)
+                cells = grid.cells(methods, [HELD_OUT], seeds, "quick", extra)
+                outcomes = grid.run(cells, **common)
                 assert all(o.status == "done" for o in outcomes), [o.note for o in outcomes]
             (root / "done").touch()
     return root / "submissions"

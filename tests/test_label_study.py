@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("label_study", ROOT / "leaderboard" / "label_study.py")
+    spec = importlib.util.spec_from_file_location("label_study", ROOT / "scripts" / "label_study.py")
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)

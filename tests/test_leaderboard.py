@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from conftest import edit, set_scores
 
-from mqme_bench import sweep
+from mqme_bench import grid
 from mqme_bench.leaderboard import build, plots, stats
 from mqme_bench.leaderboard.schema import schema_files
 from mqme_bench.leaderboard.submission import SubmissionError, discover, pack, validate
@@ -269,8 +269,8 @@ def test_a_method_keeps_its_style_in_every_group_as_rows_and_methods_are_added()
 
 
 def test_every_shipped_method_has_a_colour_blind_safe_colour_and_its_own_line_and_marker():
-    styles = plots.method_styles(sweep.METHODS)
-    drawn = [styles[m] for m in sweep.METHODS if m != "random"]
+    styles = plots.method_styles(grid.METHODS)
+    drawn = [styles[m] for m in grid.METHODS if m != "random"]
     assert {s.color for s in drawn} <= set(plots.OKABE_ITO)
     assert len({(s.color, s.linestyle) for s in drawn}) == len(drawn)
     first = drawn[: len(plots.MARKERS)]  # the learned rewards the paper compares

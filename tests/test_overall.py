@@ -6,7 +6,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from mqme_bench.leaderboard import overall
+from mqme_bench.leaderboard import overall, plots
 from mqme_bench.leaderboard.plots import method_styles
 
 
@@ -59,10 +59,10 @@ def test_the_reading_says_which_orderings_the_intervals_support():
 def test_the_plots_are_the_same_bytes_on_every_build():
     ov = overall.overall(board(), "quick")
     styles = method_styles(m.method for m in ov.ranked)
-    first, second = overall.plots(ov, styles), overall.plots(ov, styles)
+    first, second = plots.plot_overall(ov, styles), plots.plot_overall(ov, styles)
     assert set(first) == set(overall.PLOTS) and first == second
     assert all(png.startswith(b"\x89PNG") for png in first.values())
-    assert overall.plots(overall.overall([r for r in board() if r.method == "random"], "quick"), styles) == {}
+    assert plots.plot_overall(overall.overall([r for r in board() if r.method == "random"], "quick"), styles) == {}
 
 
 def test_sample_efficiency_is_normalised_against_the_reference_curves():

@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _load_table_module():
-    spec = importlib.util.spec_from_file_location("reward_table", ROOT / "leaderboard" / "reward_table.py")
+    spec = importlib.util.spec_from_file_location("reward_table", ROOT / "scripts" / "reward_table.py")
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)

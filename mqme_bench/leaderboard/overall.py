@@ -5,9 +5,7 @@
 and ground-truth rows, IQM with a stratified bootstrap over embodiments, on the final score and
 on sample efficiency), and this module renders it: the table's cells (``cells``), the
 methods still missing runs (``so_far``), a reading in plain words of which orderings the
-intervals support (``reading``), and two plots (``plots``): the probability of improvement
-between every two ranked methods and their performance profiles (the fraction of runs above
-each normalised score, with stratified-bootstrap bands), final score and sample efficiency.
+intervals support (``reading``). Its two plots are ``plots.plot_overall``'s.
 """
 
 from __future__ import annotations
@@ -23,8 +21,7 @@ from mqme_bench.leaderboard import aggregate as agg
 from mqme_bench.leaderboard.submission import SEEDS
 
 if TYPE_CHECKING:
-    from mqme_bench.leaderboard.build import Row
-    from mqme_bench.leaderboard.plots import Style
+    from mqme_bench.leaderboard.rows import Row
 
 HELD_OUT: Final = tuple(EMBODIMENTS)
 SEED_RANGE: Final = tuple(range(SEEDS))
@@ -132,41 +129,4 @@ def reading(ov: Overall) -> list[str]:
             f"`{a.method}` above `{b.method}`: IQM {a.final.iqm:.1f} [{a_lo:.1f}, {a_hi:.1f}] vs "
             f"{b.final.iqm:.1f} [{b_lo:.1f}, {b_hi:.1f}], P({a.method} > {b.method}) = {p[i, i + 1]:.2f}; {verdict}."
         )
-    return out
-
-
-def plots(ov: Overall, styles: dict[str, Style]) -> dict[str, bytes]:
-    """``improvement`` and ``profile`` PNGs of the ranked methods (none with fewer than two)."""
-    ranked = ov.ranked
-    if len(ranked) < 2:
-        return {}
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from mqme_bench.leaderboard.plots import figure_bytes, improvement_figure
-
-    total = len(HELD_OUT) * len(SEED_RANGE)
-    title = f"all held-out embodiments, {ov.config} config, {total} runs per method"
-    names = [m.method for m in ranked]
-    out = {"improvement": improvement_figure(plt, names, agg.improvement_matrix(ranked), "normalised final score",
-                                             title)}  # fmt: skip
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
-    for ax, scale in zip(axes, ("final", "efficiency")):
-        for m in ranked:
-            matrix = m.matrix_final if scale == "final" else m.matrix_efficiency
-            profile, lo, hi = agg.performance_profile(matrix)
-            style = styles[m.method]
-            ax.plot(agg.PROFILE_THRESHOLDS, profile, linestyle=style.linestyle, color=style.color, label=m.method)
-            ax.fill_between(agg.PROFILE_THRESHOLDS, lo, hi, color=style.color, alpha=0.15, linewidth=0)
-        ax.axvline(100, color="black", lw=0.6, alpha=0.5)
-        label = "normalised final score" if scale == "final" else "normalised sample efficiency (curve mean)"
-        ax.set(xlabel=label, title=f"{'final score' if scale == 'final' else 'sample efficiency'}")
-        ax.grid(alpha=0.3)
-    axes[0].set_ylabel("fraction of runs above")
-    axes[1].legend(fontsize=7, loc="upper right")
-    fig.suptitle(f"Performance profiles ({title}; bands: 95 % stratified bootstrap)", fontsize=9)
-    fig.tight_layout()
-    out["profile"] = figure_bytes(fig)
     return out

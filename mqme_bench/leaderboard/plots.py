@@ -1,7 +1,7 @@
 """The leaderboard's plots: one style per method, and each group's learning curves, final scores, P(improvement), tau.
 
 ``plot_board`` draws every plot of a build, by file stem (``<group key>__<kind>``): each
-config's aggregate over held-out embodiments (``overall.plots``) and each ranked group's
+config's aggregate over held-out embodiments (``plot_overall``) and each ranked group's
 ``plot_kinds``.
 
 Every method keeps one ``Style`` (colour, line style, marker) in every plot and every rebuild,
@@ -20,8 +20,9 @@ from typing import TYPE_CHECKING, Final
 
 import numpy as np
 
+from mqme_bench.leaderboard import aggregate as agg
 from mqme_bench.leaderboard import overall, stats
-from mqme_bench.sweep import METHODS
+from mqme_bench.method_specs import METHODS
 
 if TYPE_CHECKING:
     from mqme_bench.leaderboard.rows import Group
@@ -54,7 +55,7 @@ class Style:
 def method_styles(methods: Iterable[str]) -> dict[str, Style]:
     """One ``Style`` per method, the same in every plot of the leaderboard and in every rebuild.
 
-    The random policy is grey and dashed; the shipped methods take the styles in ``sweep.METHODS``
+    The random policy is grey and dashed; the shipped methods take the styles in ``method_specs.METHODS``
     order (ground-truth SAC blue and solid, XIRL orange and dashed, XIRL-Mixed green and dotted,
     ...), so their styles do not change as rows are added; methods of one's own follow in name
     order. Method ``i`` has colour ``i mod 7``, line style ``i mod 4`` and marker ``i mod 8``.
@@ -81,11 +82,48 @@ def plot_board(groups: Sequence[Group], overalls: Sequence[overall.Overall], see
     )
     plots: dict[str, bytes] = {}
     for ov in overalls:
-        plots.update({f"{ov.key}__{k}": v for k, v in overall.plots(ov, styles).items()})
+        plots.update({f"{ov.key}__{k}": v for k, v in plot_overall(ov, styles).items()})
     for group in groups:
         if group.ranked:
             plots.update({f"{group.key}__{k}": v for k, v in plot_group(group, styles, seeds).items()})
     return plots
+
+
+def plot_overall(ov: overall.Overall, styles: dict[str, Style]) -> dict[str, bytes]:
+    """The aggregate's plots as PNG bytes (none with fewer than two ranked methods): ``improvement``, the probability
+    of improvement between every two ranked methods, and ``profile``, their performance profiles (the fraction of runs
+    above each normalised score, with stratified-bootstrap bands), final score and sample efficiency."""
+    ranked = ov.ranked
+    if len(ranked) < 2:
+        return {}
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    total = len(overall.HELD_OUT) * len(overall.SEED_RANGE)
+    title = f"all held-out embodiments, {ov.config} config, {total} runs per method"
+    names = [m.method for m in ranked]
+    out = {"improvement": improvement_figure(plt, names, agg.improvement_matrix(ranked), "normalised final score",
+                                             title)}  # fmt: skip
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    for ax, scale in zip(axes, ("final", "efficiency")):
+        for m in ranked:
+            matrix = m.matrix_final if scale == "final" else m.matrix_efficiency
+            profile, lo, hi = agg.performance_profile(matrix)
+            style = styles[m.method]
+            ax.plot(agg.PROFILE_THRESHOLDS, profile, linestyle=style.linestyle, color=style.color, label=m.method)
+            ax.fill_between(agg.PROFILE_THRESHOLDS, lo, hi, color=style.color, alpha=0.15, linewidth=0)
+        ax.axvline(100, color="black", lw=0.6, alpha=0.5)
+        label = "normalised final score" if scale == "final" else "normalised sample efficiency (curve mean)"
+        ax.set(xlabel=label, title=f"{'final score' if scale == 'final' else 'sample efficiency'}")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("fraction of runs above")
+    axes[1].legend(fontsize=7, loc="upper right")
+    fig.suptitle(f"Performance profiles ({title}; bands: 95 % stratified bootstrap)", fontsize=9)
+    fig.tight_layout()
+    out["profile"] = figure_bytes(fig)
+    return out
 
 
 def plot_kinds(group: Group) -> tuple[str, ...]:

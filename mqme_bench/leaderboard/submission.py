@@ -23,7 +23,7 @@ says so (``Submission.ignored``, and a line on stderr). It checks:
 * one method, config, held-out embodiment, set of dataset versions and reward kind, and the
   folder named ``<method>__<embodiment>__<config>`` of them, so a board holds one submission per key;
 * the config: a protocol config whose name is what ``protocol.named_config`` gives its fields;
-* the reward kind the method has (``sweep.method_spec``: ``gt_sac`` ground truth, ``random``
+* the reward kind the method has (``grid.method_spec``: ``gt_sac`` ground truth, ``random``
   none, every other method learned), and the reference rows ``gt_sac`` and ``random`` (the 0
   and 100 of every normalised score) made by the shipped method files, by sha256;
 * a learned reward's labels: each kind consumed (count > 0) from the training embodiments only;
@@ -61,7 +61,9 @@ from mqme_bench.leaderboard.manifest import (
     manifest_from,
     manifest_json,
 )
+from mqme_bench.method_specs import method_spec
 from mqme_bench.results import Result, ResultsError
+from mqme_bench.run_key import RunKey
 
 SUBMISSIONS_DIR: Final = Path("leaderboard") / "submissions"
 MANIFEST_FILE: Final = "manifest.json"
@@ -117,14 +119,9 @@ class Submission:
         return self.results[min(self.results)]
 
 
-def folder_name(method: str, embodiment: str, config: str) -> str:
-    """``<method>__<embodiment>__<config>``: where a submission lives under ``leaderboard/submissions/``."""
-    return f"{method}__{embodiment}__{config}"
-
-
-def seed_finished(root: str | os.PathLike, method: str, embodiment: str, config: str, seed: int) -> bool:
-    """Whether ``root`` holds a finished RL result for this seed (a sweep skips it)."""
-    path = Path(root) / folder_name(method, embodiment, config) / f"seed{seed}" / RESULT_FILE
+def seed_finished(root: str | os.PathLike, key: RunKey) -> bool:
+    """Whether the submissions under ``root`` hold a finished RL result for this run (a sweep skips it)."""
+    path = key.submission_dir(root) / RESULT_FILE
     try:
         result = results.read_result(path)
     except (OSError, ResultsError):
@@ -134,28 +131,26 @@ def seed_finished(root: str | os.PathLike, method: str, embodiment: str, config:
 
 def file_seed(
     root: str | os.PathLike,
-    method: str,
-    embodiment: str,
-    config: str,
-    seed: int,
+    key: RunKey,
     files: Mapping[str, bytes],
     *,
     command: Sequence[str],
     repo: Path,
 ) -> list[Path]:
-    """Write one finished seed's files into its submission folder (and the manifest, if absent); the paths written.
+    """Write one finished run's files into its submission under ``root`` (and the manifest, if absent); the paths
+    written.
 
     ``command`` is the method's command line with ``"{seed}"`` for the seed.
     """
-    folder = Path(root) / folder_name(method, embodiment, config)
+    seed_dir = key.submission_dir(root)
     written = []
-    manifest_path = folder / MANIFEST_FILE
+    manifest_path = seed_dir.parent / MANIFEST_FILE
     if not manifest_path.is_file():
-        manifest = manifest_for(method, repo / command[1], " ".join(command), repo, DESCRIPTIONS.get(method))
+        manifest = manifest_for(key.method, repo / command[1], " ".join(command), repo, DESCRIPTIONS.get(key.method))
         results.write_atomic(manifest_path, manifest_json(manifest))
         written.append(manifest_path)
     for name, data in files.items():
-        path = folder / f"seed{seed}" / name
+        path = seed_dir / name
         results.write_atomic(path, data)
         written.append(path)
     return written
@@ -325,8 +320,6 @@ def _expected_steps(config: Mapping[str, Any], method: str) -> range:
 
 
 def _check_result(result: Result, seed: int, path: Path, manifest: Manifest | None, problems: _Problems) -> None:
-    from mqme_bench.sweep import method_spec
-
     if result.seed != seed:
         problems.add(path, f"seed is {result.seed} but the file is in seed{seed}/")
     if result.status != "finished" or result.stage != "rl":
@@ -482,7 +475,7 @@ def validate(folder: str | os.PathLike, *, rescore: bool = True, seeds: int = SE
             problems.add(folder, f"mixes {len(values)} {what} ({by_seed}); a submission holds one")
     if found and not mixed:
         first = found[min(found)]
-        name = folder_name(first.method, first.embodiment, str(first.config["name"]))
+        name = RunKey(first.method, first.embodiment, str(first.config["name"]), first.seed).submission_name
         if folder.name != name:
             problems.add(folder, f"the folder is named {folder.name!r} but holds {name}: a submission's folder is "
                                  "named <method>__<embodiment>__<config> of its results")  # fmt: skip

@@ -46,6 +46,7 @@ from mqme_bench.protocol.evaluation import _Evaluator, random_policy_reference
 from mqme_bench.protocol.sac import _new_model, resolve_device
 from mqme_bench.protocol.tracking import Tracking, _import_wandb, _Progress, _Scalars, _summary_writer, show_progress
 from mqme_bench.results import DatasetUsed, EvalPoint, LabelsUsed, MethodFile, Result, RewardInfo
+from mqme_bench.run_key import RunKey
 
 RESULT_FILE: Final = "result.json"
 
@@ -295,7 +296,7 @@ def _open_logs(
         wandb.init(
             project=tracking.project,
             entity=tracking.entity,
-            name=f"{prepared.method}__{prepared.embodiment}__{config.name}__seed{prepared.seed}",
+            name=RunKey(prepared.method, prepared.embodiment, config.name, prepared.seed).name,
             id=run_id,
             resume="allow",
             config=results.jsonable(hyperparameters),

@@ -3,13 +3,13 @@
 Every variant is the method file with one flag changed from its defaults, trained on held-out
 MediumStick (quick config), seeds 0-4, and scored on the 400 held-out test demos (``reward.json``)
 and on the stress sets (``stress.json``: recoloured, near-miss, the training embodiments' test
-demos; ``leaderboard/stress_metrics.py``). Cells are written to
+demos; ``scripts/stress_metrics.py``). Cells are written to
 ``<root>/<variant>/mediumstick/quick/seed<k>/`` and committed one by one with ``--commit``.
 The ``defaults`` variant is the reward-quality grid's own cell
 (``leaderboard/results/xrlhf_robust/mediumstick/quick/``), not rerun.
 
-    python leaderboard/ablation.py --jobs 2 --commit
-    python leaderboard/ablation.py --table        # the README's Markdown table from the cells there are
+    python scripts/ablation.py --jobs 2 --commit
+    python scripts/ablation.py --table        # the README's Markdown table from the cells there are
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ from pathlib import Path
 from typing import Final
 
 import numpy as np
+
+from mqme_bench.run_key import RunKey
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from reward_grid import ROOT, command, commit, finished, repository
@@ -48,8 +50,8 @@ COLUMNS: Final = ("clean", "recoloured_test", "nearmiss_test")
 
 def cell(root: Path, variant: str, seed: int) -> Path:
     if variant == "defaults":
-        return GRID / METHOD / HELD_OUT / "quick" / f"seed{seed}"
-    return root / variant / HELD_OUT / "quick" / f"seed{seed}"
+        return RunKey(METHOD, HELD_OUT, "quick", seed).results_dir(GRID)
+    return RunKey(variant, HELD_OUT, "quick", seed).results_dir(root)  # the variant in the method's place
 
 
 def run(root: Path, jobs: int, do_commit: bool, variants: list[str]) -> None:

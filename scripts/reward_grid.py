@@ -5,8 +5,8 @@ a cell whose ``reward.json`` is finished is skipped, so a rerun continues the gr
 runs go at once, each with one thread. With ``--commit`` every finished cell is committed on its
 own (``git commit --only`` its two files), so an interrupted grid loses at most the running cells.
 
-    python leaderboard/reward_grid.py --seeds 0-4 --jobs 2 --commit
-    python leaderboard/reward_grid.py --methods xrlhf,xirl_buckets --seeds 0
+    python scripts/reward_grid.py --seeds 0-4 --jobs 2 --commit
+    python scripts/reward_grid.py --methods xrlhf,xirl_buckets --seeds 0
 """
 
 from __future__ import annotations
@@ -19,14 +19,15 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from mqme_bench import sweep
+from mqme_bench import grid
 from mqme_bench.results import ResultsError, read_result
+from mqme_bench.run_key import RunKey
 
 ROOT = Path(__file__).resolve().parent.parent
-LEARNED = tuple(sweep.learned_methods(ROOT))
+LEARNED = tuple(grid.learned_methods(ROOT))
 """The learned rewards: the shipped methods and every method file of one's own in ``algorithms/``."""
-METHODS = {m: (sweep.method_spec(m).file, list(sweep.method_spec(m).args)) for m in (*LEARNED, *sweep.NULL_ROWS)}
-"""Each row's method file and arguments, from the sweep's registry (``mqme_bench.sweep.METHODS``)."""
+METHODS = {m: (grid.method_spec(m).file, list(grid.method_spec(m).args)) for m in (*LEARNED, *grid.NULL_ROWS)}
+"""Each row's method file and arguments, from the sweep's registry (``mqme_bench.grid.METHODS``)."""
 
 
 def seeds(text: str) -> list[int]:
@@ -95,7 +96,7 @@ def main() -> int:
 
     def one(cell: tuple[str, int]) -> str:
         method, seed = cell
-        out = args.root / method / args.embodiment / args.config / f"seed{seed}"
+        out = RunKey(method, args.embodiment, args.config, seed).results_dir(args.root)
         if finished(out):
             return f"{method} seed {seed}: already done"
         started = time.perf_counter()

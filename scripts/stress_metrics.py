@@ -15,7 +15,7 @@ Only the artefact is run (``load_reward``), never a method's code. A cell whose 
 names the artefact's sha256 is skipped. ``--commit`` commits each new file on its own, in the
 repository that holds ``--root``.
 
-    python leaderboard/stress_metrics.py --commit
+    python scripts/stress_metrics.py --commit
 """
 
 from __future__ import annotations

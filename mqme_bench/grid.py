@@ -1,6 +1,6 @@
-"""Sweeps: run methods x held-out embodiments x seeds, resumably, and file each finished run as a submission.
+"""The run grid: methods x held-out embodiments x seeds, run resumably, each finished run filed as a submission.
 
-A sweep is a grid of cells ``(method, held-out embodiment, seed)``. Each cell runs its method
+A grid is a list of cells ``(method, held-out embodiment, seed)``. Each cell runs its method
 file (``algorithms/<file>.py``, the same command a user types, ``--stage all``) in its own
 process with one torch thread, in the method's default run folder
 ``<runs>/<method>__<embodiment>__<config>__seed<k>``, so that
@@ -28,6 +28,8 @@ behaves as a cluster does). On a cluster the checkout and the run folders must b
 filesystem every node sees; the finished files come back to the driver, which writes the
 submissions.
 
+The command that runs a grid is ``mqme-bench sweep`` (``cells`` makes the grid, ``run`` runs it):
+
     mqme-bench sweep --methods gt_sac,xirl,xrlhf --seeds 0-4 --holdout mediumstick --config quick
     mqme-bench sweep --methods random,gt_sac --holdout all --jobs 2
     mqme-bench sweep --methods my_reward --seeds 0-4   # algorithms/my_reward.py, a method of your own
@@ -39,7 +41,6 @@ import contextlib
 import fcntl
 import hashlib
 import os
-import re
 import subprocess
 import sys
 import time
@@ -50,74 +51,21 @@ from pathlib import Path
 from typing import Final, Literal
 
 from mqme_bench.envs.embodiments import EMBODIMENTS
-from mqme_bench.leaderboard import submission
+from mqme_bench.leaderboard import build, submission
 from mqme_bench.leaderboard.manifest import read_manifest
+from mqme_bench.method_specs import ALGORITHMS_DIR as ALGORITHMS_DIR
+from mqme_bench.method_specs import METHODS as METHODS
+from mqme_bench.method_specs import NULL_ROWS as NULL_ROWS
+from mqme_bench.method_specs import OWN_METHOD
+from mqme_bench.method_specs import MethodSpec as MethodSpec
+from mqme_bench.method_specs import learned_methods as learned_methods
+from mqme_bench.method_specs import method_spec as method_spec
 from mqme_bench.results import ResultsError, read_bytes, read_result, write_atomic
+from mqme_bench.run_key import RUNS_DIR, RunKey
 
 Backend = Literal["local", "ray"]
-RUNS_DIR: Final = Path("runs")
-ALGORITHMS_DIR: Final = Path("algorithms")
 MAX_SEED: Final = 1000
 """Seeds are below this: the method files' bound (``protocol.MAX_SEED``; a test keeps them equal)."""
-
-
-@dataclass(frozen=True)
-class MethodSpec:
-    """How to run one method: its file under ``algorithms/``, the arguments that select it, whether it learns a reward.
-
-    ``reward`` is ``"learned"`` (a reward stage then an RL stage, an artefact per seed),
-    ``"ground_truth"`` or ``"none"`` (the random policy, which takes no protocol flags).
-    """
-
-    file: str
-    args: tuple[str, ...] = ()
-    reward: Literal["learned", "ground_truth", "none"] = "learned"
-
-
-METHODS: Final[dict[str, MethodSpec]] = {
-    "random": MethodSpec("random_policy.py", reward="none"),
-    "gt_sac": MethodSpec("gt_sac.py", reward="ground_truth"),
-    "xirl": MethodSpec("xirl.py", ("--data", "expert")),
-    "xirl_mixed": MethodSpec("xirl.py", ("--data", "mqme")),
-    "goal_classifier": MethodSpec("goal_classifier.py"),
-    "xrlhf": MethodSpec("xrlhf.py"),
-    "xprefs": MethodSpec("xprefs.py"),
-    "xtriplets": MethodSpec("xtriplets.py"),
-    "xirl_buckets": MethodSpec("xirl_buckets.py"),
-    "gt_dense_sac": MethodSpec("gt_dense_sac.py", reward="ground_truth"),
-    "xrlhf_1k": MethodSpec("xrlhf.py", ("--n-pairs", "1000", "--exp-name", "xrlhf_1k")),  # a fifth of the labels
-    # Null rows (algorithms/null_rewards.py, algorithms/pixel_distance.py): rewards without learning
-    "pixel_distance": MethodSpec("pixel_distance.py"),
-    "nearest_goal": MethodSpec("null_rewards.py", ("--kind", "nearest_goal")),
-    "untrained_distance": MethodSpec("null_rewards.py", ("--kind", "untrained_distance")),
-    "untrained_scalar": MethodSpec("null_rewards.py", ("--kind", "untrained_scalar")),
-}
-"""Every method the benchmark ships, by the name its results carry."""
-NULL_ROWS: Final = ("pixel_distance", "nearest_goal", "untrained_distance", "untrained_scalar")
-"""The shipped rewards that learn nothing: the reward-quality table's floor, never RL rows."""
-
-
-def learned_methods(repo: str | os.PathLike = ".") -> list[str]:
-    """Every method that learns a reward: the shipped ones (``METHODS``, null rows excluded) and every method
-    file of one's own in ``repo/algorithms/`` (a file no shipped method runs), by name."""
-    shipped = [m for m, spec in METHODS.items() if spec.reward == "learned" and m not in NULL_ROWS]
-    files = {spec.file for spec in METHODS.values()}
-    own = sorted(p.stem for p in (Path(repo) / ALGORITHMS_DIR).glob("*.py")
-                 if p.name not in files and _OWN_METHOD.fullmatch(p.stem))  # fmt: skip
-    return shipped + own
-
-
-_OWN_METHOD: Final = re.compile(r"[a-z0-9]+(_[a-z0-9]+)*")
-"""A method file of one's own, ``algorithms/<name>.py``: lower-case letters, digits, single underscores."""
-
-
-def method_spec(name: str) -> MethodSpec:
-    """How to run ``name``: a shipped method (``METHODS``), else a method file of one's own that learns a reward.
-
-    A name that is not shipped runs ``algorithms/<name>.py`` (``docs/adding-a-method.md``), whose
-    results carry ``name`` (the file's name), as every learned method does.
-    """
-    return METHODS.get(name) or MethodSpec(f"{name}.py")
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -154,7 +102,7 @@ def parse_methods(text: str, repo: str | os.PathLike = ".") -> list[str]:
     own = Path(repo) / ALGORITHMS_DIR
 
     def known(name: str) -> bool:
-        return name in METHODS or (_OWN_METHOD.fullmatch(name) is not None and (own / f"{name}.py").is_file())
+        return name in METHODS or (OWN_METHOD.fullmatch(name) is not None and (own / f"{name}.py").is_file())
 
     unknown = [m for m in names if not known(m)]
     if unknown or not names:
@@ -194,9 +142,14 @@ class Cell:
         return f"{self.config}-custom" if custom else self.config
 
     @property
+    def key(self) -> RunKey:
+        """The run this cell makes: its folders in ``runs/``, the submissions and the reward grid."""
+        return RunKey(self.method, self.embodiment, self.label, self.seed)
+
+    @property
     def name(self) -> str:
         """``<method>__<embodiment>__<config label>__seed<k>``: the run folder's name."""
-        return f"{self.method}__{self.embodiment}__{self.label}__seed{self.seed}"
+        return self.key.name
 
     def command(self, seed: str | None = None) -> list[str]:
         """The command line a user types to run this cell (``seed`` replaces the seed, e.g. ``"{seed}"``)."""
@@ -213,7 +166,7 @@ class Cell:
         return (submission.RESULT_FILE,)
 
 
-def grid(
+def cells(
     methods: Sequence[str], holdouts: Sequence[str], seeds: Sequence[int], config: str, extra: Sequence[str] = ()
 ) -> list[Cell]:
     """The cells in the order they run: method by method (so rows complete early), then embodiment, then seed."""
@@ -367,7 +320,7 @@ def _ray(cells: Sequence[Cell], repo: Path, runs: Path, address: str | None) -> 
             ray.shutdown()
 
 
-def sweep(
+def run(
     cells: Sequence[Cell],
     *,
     submissions: str | os.PathLike = submission.SUBMISSIONS_DIR,
@@ -397,7 +350,7 @@ def sweep(
     outcomes: list[Outcome] = []
     todo: list[Cell] = []
     for cell in cells:
-        if submission.seed_finished(root, cell.method, cell.embodiment, cell.label, cell.seed):
+        if submission.seed_finished(root, cell.key):
             outcomes.append(Outcome(cell, "skipped", note="already in its submission"))
         else:
             todo.append(cell)
@@ -412,13 +365,11 @@ def sweep(
     failed = 0
     for outcome in ran:
         cell = outcome.cell
-        if outcome.status == "done" and submission.seed_finished(root, cell.method, cell.embodiment, cell.label,
-                                                                 cell.seed):  # fmt: skip
+        if outcome.status == "done" and submission.seed_finished(root, cell.key):
             outcome = replace(outcome, status="skipped", note="filed meanwhile by another sweep")
         outcomes.append(outcome)
         if outcome.status == "done":
-            paths = submission.file_seed(root, cell.method, cell.embodiment, cell.label, cell.seed, outcome.files,
-                                         command=cell.command(seed="{seed}"), repo=repo)  # fmt: skip
+            paths = submission.file_seed(root, cell.key, outcome.files, command=cell.command(seed="{seed}"), repo=repo)
             if on_filed is not None:
                 on_filed(cell, paths)
         elif outcome.status == "skipped":
@@ -440,7 +391,7 @@ def check_method_files(cells: Sequence[Cell], submissions: Path, repo: Path) -> 
     """
     stale = []
     for method, embodiment, label in sorted({(c.method, c.embodiment, c.label) for c in cells}):
-        path = submissions / submission.folder_name(method, embodiment, label) / submission.MANIFEST_FILE
+        path = submissions / RunKey(method, embodiment, label, 0).submission_name / submission.MANIFEST_FILE
         if not path.is_file():
             continue
         made_with = read_manifest(path).method_file
@@ -477,7 +428,7 @@ def seed_reward(cell: Cell, source: Path, out: Path) -> None:
     """
     if method_spec(cell.method).reward != "learned" or os.path.lexists(out / "reward.json"):
         return
-    cell_dir = source / cell.method / cell.embodiment / cell.label / f"seed{cell.seed}"
+    cell_dir = cell.key.results_dir(source)
     names = ("reward.json", submission.ARTEFACT_FILE)
     if not all(os.path.lexists(cell_dir / n) for n in names):
         return
@@ -510,8 +461,6 @@ def after_filing(
     def hook(cell: Cell, paths: list[Path]) -> None:
         paths = list(paths)
         if rebuild is not None:
-            from mqme_bench.leaderboard import build
-
             out = Path(rebuild)
             try:
                 written = build.build(folder, out)

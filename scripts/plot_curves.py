@@ -1,6 +1,6 @@
 """Plot evaluation curves from results files (validated JSON, never pickles).
 
-Run: ``python leaderboard/plot_curves.py runs/*/result.json --out docs/curves.png``. One line per
+Run: ``python scripts/plot_curves.py runs/*/result.json --out docs/curves.png``. One line per
 results file: the mean final fraction of blocks in the goal (``eval_score``) against env steps,
 labelled ``method (config, seed)``.
 """

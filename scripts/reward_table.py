@@ -17,8 +17,8 @@ every ``docs/*.md`` beside it (``<!-- reward-table:start -->`` ... ``<!-- reward
 tables 1 and 2, ``<!-- reward-transfer:start -->`` ... ``<!-- reward-transfer:end -->`` table 3), and
 names the files it changed.
 
-    python leaderboard/reward_table.py --embodiment mediumstick --config quick
-    python leaderboard/reward_table.py --readme README.md      # README.md and docs/*.md, by marker
+    python scripts/reward_table.py --embodiment mediumstick --config quick
+    python scripts/reward_table.py --readme README.md      # README.md and docs/*.md, by marker
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from mqme_bench.envs.embodiments import EMBODIMENTS
 from mqme_bench.metrics import ground_truth_metrics
 from mqme_bench.results import Result, read_result
 from mqme_bench.rewards import load_reward
+from mqme_bench.run_key import RunKey
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from reward_grid import LEARNED, METHODS, ROOT
@@ -135,7 +136,7 @@ def table(root: Path, embodiment: str, config: str) -> str:
         got = found[method]
         if not got:
             continue
-        artefact = root / method / embodiment / config / f"seed{got[0][0].seed}" / "reward.onnx"
+        artefact = RunKey(method, embodiment, config, got[0][0].seed).results_dir(root) / "reward.onnx"
         kind = KIND[load_reward(artefact).kind] if method in LEARNED else NULLS[method]
         taus = [tau(r.reward_metrics) for r, _ in got]
         null = best_null.get(kind)

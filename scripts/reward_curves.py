@@ -6,7 +6,7 @@ compare (a reward's scale is its own). Under each panel, the demo's frames at th
 the learned rewards disagree most (largest spread of their scaled values; null rows excluded).
 Rewards are computed by the artefacts only (``load_reward``).
 
-    python leaderboard/reward_curves.py --out docs/reward_curves.png
+    python scripts/reward_curves.py --out docs/reward_curves.png
 """
 
 from __future__ import annotations

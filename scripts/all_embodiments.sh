@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # The all-embodiment grid: every shipped method on every held-out embodiment, quick config, seeds 0-4.
 #
-#   leaderboard/all_embodiments.sh rewards   # the reward stage + stress metrics of every (method, embodiment, seed)
-#   leaderboard/all_embodiments.sh rl        # the RL stage, seed 0 of every (method, embodiment), then seed 1, ...
-#   leaderboard/all_embodiments.sh extra     # the label-budget and teacher studies (reward stages), then the
+#   scripts/all_embodiments.sh rewards   # the reward stage + stress metrics of every (method, embodiment, seed)
+#   scripts/all_embodiments.sh rl        # the RL stage, seed 0 of every (method, embodiment), then seed 1, ...
+#   scripts/all_embodiments.sh extra     # the label-budget and teacher studies (reward stages), then the
 #                                            # gt_dense_sac and xrlhf_1k rows on MediumStick (RL), seed by seed
-#   leaderboard/all_embodiments.sh robust    # xrlhf_robust on MediumStick: its reward stages (Table 1), then its
-#                                            # RL stages, on one core beside its ablation (leaderboard/ablation.py)
+#   scripts/all_embodiments.sh robust    # xrlhf_robust on MediumStick: its reward stages (Table 1), then its
+#                                            # RL stages, on one core beside its ablation (scripts/ablation.py)
 #
 # Resumable: rerun it and finished cells are skipped, killed RL runs resume from their checkpoints.
 # Every finished cell is committed on its own (results, stress metrics, submissions and the
@@ -35,7 +35,9 @@ if [ ! -d "$WT" ]; then
 fi
 [ "$(git -C "$WT" rev-parse HEAD)" = "$(git -C "$MAIN" rev-parse "$GRID_COMMIT")" ] \
   || { echo "$WT is not at $GRID_COMMIT" >&2; exit 1; }
-export WT MAIN PYTHONPATH=$WT MQME_GRID_ROOT=$MAIN/leaderboard/results
+WT_SCRIPTS=$WT/scripts  # the worktree's own scripts: in leaderboard/ at commits before scripts/ held them
+[ -d "$WT_SCRIPTS" ] || WT_SCRIPTS=$WT/leaderboard
+export WT WT_SCRIPTS MAIN PYTHONPATH=$WT MQME_GRID_ROOT=$MAIN/leaderboard/results
 LEARNED=(xirl xirl_mixed goal_classifier xrlhf xprefs xtriplets xirl_buckets xrlhf_robust)
 NULL_ROWS=(pixel_distance nearest_goal untrained_distance untrained_scalar)
 HOLDOUTS=(gripper shortstick longstick)
@@ -45,16 +47,14 @@ for dataset in mqme-sweep-v0 mqme-sweep-expert-v0 mqme-sweep-nearmiss-v0; do
 done
 
 rewards_cell() {  # seed, held-out embodiment, method: the reward stage, its stress metrics, the README's tables
-  "$PYTHON" "$WT/leaderboard/reward_grid.py" --root "$MQME_GRID_ROOT" --embodiment "$2" --seeds "$1" \
+  "$PYTHON" "$WT_SCRIPTS/reward_grid.py" --root "$MQME_GRID_ROOT" --embodiment "$2" --seeds "$1" \
     --methods "$3" --jobs 1 --commit
-  "$PYTHON" "$WT/leaderboard/stress_metrics.py" --root "$MQME_GRID_ROOT" --methods "$3" --embodiment "$2" \
+  "$PYTHON" "$WT_SCRIPTS/stress_metrics.py" --root "$MQME_GRID_ROOT" --methods "$3" --embodiment "$2" \
     --seed "$1" --commit
   flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables
 }
 readme_tables() {  # the README's reward tables follow each cell: a test holds them to the committed results
-  local table=$MAIN/scripts/reward_table.py  # the checkout's code (leaderboard/ held the scripts before scripts/)
-  [ -f "$table" ] || table=$MAIN/leaderboard/reward_table.py
-  PYTHONPATH=$MAIN "$PYTHON" "$table" --readme "$MAIN/README.md" >/dev/null
+  PYTHONPATH=$MAIN "$PYTHON" "$MAIN/scripts/reward_table.py" --readme "$MAIN/README.md" >/dev/null  # the checkout's code
   git -C "$MAIN" commit -q --only -m "README, docs/methods.md: the reward tables with the grid's newest cells" \
     -- README.md docs/methods.md >/dev/null 2>&1 || true
 }
@@ -79,8 +79,8 @@ case "${1:-}" in
     done
     ;;
   extra)
-    "$PYTHON" "$WT/leaderboard/label_study.py" --root "$MAIN/leaderboard/label-study" --study budget --jobs 2 --commit
-    "$PYTHON" "$WT/leaderboard/label_study.py" --root "$MAIN/leaderboard/label-study" --study teacher --jobs 2 --commit
+    "$PYTHON" "$WT_SCRIPTS/label_study.py" --root "$MAIN/leaderboard/label-study" --study budget --jobs 2 --commit
+    "$PYTHON" "$WT_SCRIPTS/label_study.py" --root "$MAIN/leaderboard/label-study" --study teacher --jobs 2 --commit
     for seed in 0 1 2 3 4; do
       "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods gt_dense_sac,xrlhf_1k --holdout mediumstick \
         --seeds "$seed" --config quick --jobs 2 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
@@ -95,7 +95,7 @@ case "${1:-}" in
         --config quick --jobs 1 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
         --reuse-rewards "$MQME_GRID_ROOT" --rebuild "$MAIN/leaderboard" --commit
     } &
-    "$PYTHON" "$WT/leaderboard/ablation.py" --root "$MAIN/leaderboard/ablation" --jobs 1 --commit \
+    "$PYTHON" "$WT_SCRIPTS/ablation.py" --root "$MAIN/leaderboard/ablation" --jobs 1 --commit \
       --variants no-restyle,random-shapes,consistency-0.1,temporal-0.5,grey
     wait
     ;;

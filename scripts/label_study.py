@@ -17,9 +17,9 @@ on the 400 held-out test demos, written to ``<root>/<study>/<method>/<setting>/s
 
 ``--plot`` draws ``<root>/budget.png`` and ``<root>/teacher.png`` from the cells there are.
 
-    python leaderboard/label_study.py --study budget --jobs 2 --commit
-    python leaderboard/label_study.py --study teacher --jobs 2 --commit
-    python leaderboard/label_study.py --plot
+    python scripts/label_study.py --study budget --jobs 2 --commit
+    python scripts/label_study.py --study teacher --jobs 2 --commit
+    python scripts/label_study.py --plot
 """
 
 from __future__ import annotations
@@ -37,6 +37,8 @@ from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
+
+from mqme_bench.run_key import RunKey
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from reward_grid import ROOT, commit, finished, repository
@@ -65,7 +67,7 @@ def cells(study: str) -> list[tuple[str, str, int]]:
 def grid_cell(method: str, setting: str, seed: int) -> Path | None:
     """The reward-quality grid's cell that is this one (5,000 oracle pairs), or None."""
     if setting in ("n5000", "oracle"):
-        return GRID / method / HELD_OUT / "quick" / f"seed{seed}"
+        return RunKey(method, HELD_OUT, "quick", seed).results_dir(GRID)
     return None
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from mqme_bench import sweep
+from mqme_bench import grid
 from mqme_bench.leaderboard import build, submission
 from mqme_bench.leaderboard.submission import validate
 from mqme_bench.results import read_result
@@ -34,14 +34,14 @@ def _short(total: int, every: int) -> tuple[str, ...]:
 
 
 def test_the_grid_runs_method_by_method_and_reads_its_arguments():
-    assert sweep.parse_seeds("0-2,7") == [0, 1, 2, 7]
-    assert sweep.parse_holdout("all") == ["gripper", "shortstick", "mediumstick", "longstick"]
-    cells = sweep.grid(["gt_sac", "xrlhf"], ["longstick"], [0, 1], "quick")
+    assert grid.parse_seeds("0-2,7") == [0, 1, 2, 7]
+    assert grid.parse_holdout("all") == ["gripper", "shortstick", "mediumstick", "longstick"]
+    cells = grid.cells(["gt_sac", "xrlhf"], ["longstick"], [0, 1], "quick")
     assert [(c.method, c.seed) for c in cells] == [("gt_sac", 0), ("gt_sac", 1), ("xrlhf", 0), ("xrlhf", 1)]
     assert cells[2].command() == ["python", "algorithms/xrlhf.py", "--config", "quick", "--embodiment",
                                   "longstick", "--seed", "0"]  # fmt: skip
-    for bad, call in (("3-1", sweep.parse_seeds), ("0,0", sweep.parse_seeds), ("x", sweep.parse_seeds),
-                      ("sac", sweep.parse_methods), ("arm", sweep.parse_holdout)):  # fmt: skip
+    for bad, call in (("3-1", grid.parse_seeds), ("0,0", grid.parse_seeds), ("x", grid.parse_seeds),
+                      ("sac", grid.parse_methods), ("arm", grid.parse_holdout)):  # fmt: skip
         with pytest.raises(ValueError, match="--"):
             call(bad)
 
@@ -65,14 +65,14 @@ def test_a_dry_run_lists_the_grid_with_what_is_filed():
 @pytest.mark.slow
 def test_finished_runs_are_skipped_and_a_failure_is_retried_once_then_reported(tmp_path):
     common = {"submissions": tmp_path / "subs", "runs": tmp_path / "runs", "repo": ROOT, "progress": False}
-    cells = sweep.grid(["gt_sac"], ["longstick"], [0], "quick", _short(100, 50))
-    assert [o.status for o in sweep.sweep(cells, **common)] == ["done"]
+    cells = grid.cells(["gt_sac"], ["longstick"], [0], "quick", _short(100, 50))
+    assert [o.status for o in grid.run(cells, **common)] == ["done"]
     before = (tmp_path / "subs" / "gt_sac__longstick__quick-custom" / "seed0" / "result.json").read_bytes()
-    again = sweep.sweep(cells, **common)
+    again = grid.run(cells, **common)
     assert [o.status for o in again] == ["skipped"]
     assert (tmp_path / "subs" / "gt_sac__longstick__quick-custom" / "seed0" / "result.json").read_bytes() == before
-    bad = sweep.grid(["gt_sac"], ["longstick"], [1], "quick", (*_short(100, 50), "--no-such-flag"))
-    outcome = sweep.sweep(bad, **common)[0]
+    bad = grid.cells(["gt_sac"], ["longstick"], [1], "quick", (*_short(100, 50), "--no-such-flag"))
+    outcome = grid.run(bad, **common)[0]
     assert outcome.status == "failed" and "attempt 2 failed" in outcome.note and "no-such-flag" in outcome.note
 
 
@@ -86,18 +86,18 @@ def test_a_submission_is_never_continued_with_another_version_of_its_method_file
     subprocess.run([*git, "add", "."], check=True)
     subprocess.run([*git, "commit", "-qm", "the file seeds 0-2 were made with"], check=True)
     first = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    cells = sweep.grid(["gt_sac"], ["longstick"], [3, 4], "quick", _short(100, 50))
+    cells = grid.cells(["gt_sac"], ["longstick"], [3, 4], "quick", _short(100, 50))
     manifest = submission.manifest_for("gt_sac", method_file, " ".join(cells[0].command("{seed}")), repo)
     folder = subs / "gt_sac__longstick__quick-custom"
     folder.mkdir(parents=True)
     (folder / "manifest.json").write_bytes(submission.manifest_json(manifest))
-    sweep.check_method_files(cells, subs, repo)  # the same file: the grid continues
+    grid.check_method_files(cells, subs, repo)  # the same file: the grid continues
 
     method_file.write_text(method_file.read_text() + "# an edit\n")
     subprocess.run([*git, "commit", "-qam", "an edit"], check=True)
     made = rf"algorithms/gt_sac.py with sha256 {manifest.method_file['sha256'][:12]}\.\.\."
     with pytest.raises(ValueError, match=rf"quick-custom: its seeds were made by {made} \(commit {first[:12]} has it"):
-        sweep.sweep(cells, submissions=subs, runs=tmp_path / "runs", repo=repo, progress=False)
+        grid.run(cells, submissions=subs, runs=tmp_path / "runs", repo=repo, progress=False)
     assert not (tmp_path / "runs").exists()  # refused before anything ran
     dry = subprocess.run(["mqme-bench", "sweep", "--methods", "gt_sac", "--seeds", "3-4", "--holdout", "longstick",
                           "--repo", str(repo), "--submissions", str(subs), "--dry-run",
@@ -145,8 +145,8 @@ def test_a_killed_sweep_takes_its_cell_with_it_and_a_rerun_resumes_the_run_from_
     run = checkpoints.parent / "result.json"
     assert not run.exists() or read_result(run).status == "running", "an orphan finished the run"
     assert not (subs / "gt_sac__longstick__quick-custom" / "seed0").exists()
-    cells = sweep.grid(["gt_sac"], ["longstick"], [0], "quick", _short(300, 100))
-    assert [o.status for o in sweep.sweep(cells, submissions=subs, runs=runs, repo=ROOT, progress=False)] == ["done"]
+    cells = grid.cells(["gt_sac"], ["longstick"], [0], "quick", _short(300, 100))
+    assert [o.status for o in grid.run(cells, submissions=subs, runs=runs, repo=ROOT, progress=False)] == ["done"]
     result = read_result(subs / "gt_sac__longstick__quick-custom" / "seed0" / "result.json")
     assert result.status == "finished" and result.resumed_at and [p.step for p in result.curve][-1] == 300
 
@@ -154,8 +154,8 @@ def test_a_killed_sweep_takes_its_cell_with_it_and_a_rerun_resumes_the_run_from_
 @pytest.mark.slow
 def test_the_ray_backend_runs_a_two_run_grid_on_a_local_ray(tmp_path):
     pytest.importorskip("ray")
-    cells = sweep.grid(["gt_sac"], ["longstick"], [0, 1], "quick", _short(100, 50))
-    outcomes = sweep.sweep(cells, submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=ROOT,
+    cells = grid.cells(["gt_sac"], ["longstick"], [0, 1], "quick", _short(100, 50))
+    outcomes = grid.run(cells, submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=ROOT,
                            backend="ray", progress=False)  # fmt: skip
     assert sorted(o.status for o in outcomes) == ["done", "done"], [o.note for o in outcomes]
     sub = validate(tmp_path / "subs" / "gt_sac__longstick__quick-custom", seeds=2)
@@ -173,8 +173,8 @@ def test_filing_a_run_commits_it_with_the_rebuilt_table_even_when_plots_go(tmp_p
     subprocess.run([*git, "commit", "-qm", "board"], check=True)
     assert any((out / "plots").iterdir())
     shutil.rmtree(subs / "random__longstick__quick-custom" / "seed4")  # no ranked row left: the plots go
-    hook = sweep.after_filing(subs, rebuild=out, commit=True)
-    cell = sweep.Cell("random", "longstick", 3, "quick", ("--protocol.total-steps", "100"))
+    hook = grid.after_filing(subs, rebuild=out, commit=True)
+    cell = grid.Cell("random", "longstick", 3, "quick", ("--protocol.total-steps", "100"))
     hook(cell, [subs / "random__longstick__quick-custom" / "seed3" / "result.json"])
     log = subprocess.run([*git, "log", "--oneline"], capture_output=True, text=True, check=True).stdout
     assert "Leaderboard sweep: random seed 3" in log.splitlines()[0]
@@ -186,8 +186,8 @@ def test_filing_a_run_commits_it_with_the_rebuilt_table_even_when_plots_go(tmp_p
 @pytest.mark.slow
 def test_the_sweep_reproduces_the_committed_random_row_from_scratch(tmp_path):
     committed = ROOT / "leaderboard" / "submissions" / "random__mediumstick__quick"
-    cells = sweep.grid(["random"], ["mediumstick"], range(5), "quick")
-    outcomes = sweep.sweep(cells, submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=ROOT, progress=False)
+    cells = grid.cells(["random"], ["mediumstick"], range(5), "quick")
+    outcomes = grid.run(cells, submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=ROOT, progress=False)
     assert [o.status for o in outcomes] == ["done"] * 5
     again = tmp_path / "subs" / "random__mediumstick__quick"
     assert (again / "manifest.json").read_bytes() == (committed / "manifest.json").read_bytes()
@@ -202,13 +202,13 @@ def test_a_method_file_of_ones_own_is_swept_and_filed_as_a_submission(tmp_path):
     repo, subs = tmp_path / "repo", tmp_path / "subs"
     (repo / "algorithms").mkdir(parents=True)
     shutil.copyfile(ROOT / "algorithms" / "pixel_distance.py", repo / "algorithms" / "my_pixels.py")
-    assert sweep.parse_methods("gt_sac,my_pixels", repo) == ["gt_sac", "my_pixels"]
+    assert grid.parse_methods("gt_sac,my_pixels", repo) == ["gt_sac", "my_pixels"]
     for bad in ("my_pixel", "My_Pixels", "my__pixels"):
         with pytest.raises(ValueError, match=r"--methods: unknown \['.*'\].*algorithms/<name>\.py"):
-            sweep.parse_methods(bad, repo)
-    cells = sweep.grid(["my_pixels"], ["longstick"], [0], "quick", _short(100, 50))
+            grid.parse_methods(bad, repo)
+    cells = grid.cells(["my_pixels"], ["longstick"], [0], "quick", _short(100, 50))
     assert cells[0].command()[:2] == ["python", "algorithms/my_pixels.py"]
-    outcomes = sweep.sweep(cells, submissions=subs, runs=tmp_path / "runs", repo=repo, progress=False)
+    outcomes = grid.run(cells, submissions=subs, runs=tmp_path / "runs", repo=repo, progress=False)
     assert [o.status for o in outcomes] == ["done"], [o.note for o in outcomes]
     sub = validate(subs / "my_pixels__longstick__quick-custom", seeds=1)
     assert sub.manifest.method == "my_pixels" and sub.manifest.method_file["path"] == "algorithms/my_pixels.py"
@@ -221,8 +221,8 @@ def test_a_method_file_of_ones_own_that_learns_no_reward_fails_with_what_is_miss
     repo = tmp_path / "repo"
     (repo / "algorithms").mkdir(parents=True)
     shutil.copyfile(ROOT / "algorithms" / "gt_sac.py", repo / "algorithms" / "my_sac.py")
-    cells = sweep.grid(["my_sac"], ["longstick"], [0], "quick", _short(100, 50))
-    [outcome] = sweep.sweep(cells, submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=repo, progress=False)
+    cells = grid.cells(["my_sac"], ["longstick"], [0], "quick", _short(100, 50))
+    [outcome] = grid.run(cells, submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=repo, progress=False)
     assert outcome.status == "failed" and "finished without reward.onnx" in outcome.note
     assert not (tmp_path / "subs").exists() or not any((tmp_path / "subs").iterdir())
 
@@ -230,11 +230,11 @@ def test_a_method_file_of_ones_own_that_learns_no_reward_fails_with_what_is_miss
 def test_seeds_stay_below_the_method_files_bound():
     from mqme_bench import protocol
 
-    assert sweep.MAX_SEED == protocol.MAX_SEED
-    assert sweep.parse_seeds("998-999") == [998, 999]
+    assert grid.MAX_SEED == protocol.MAX_SEED
+    assert grid.parse_seeds("998-999") == [998, 999]
     for bad in ("0-100000000", "1000", "0-4,1000"):
         with pytest.raises(ValueError, match=r"in 0-999"):
-            sweep.parse_seeds(bad)
+            grid.parse_seeds(bad)
 
 
 def test_a_cell_in_use_elsewhere_is_skipped_never_run_twice_or_failed(tmp_path, tiny_board):
@@ -242,42 +242,42 @@ def test_a_cell_in_use_elsewhere_is_skipped_never_run_twice_or_failed(tmp_path, 
 
     runs, subs = tmp_path / "runs", tmp_path / "subs"
     common = {"submissions": subs, "runs": runs, "repo": ROOT, "progress": False}
-    [cell] = sweep.grid(["random"], ["longstick"], [0], "quick", _short(100, 50))
-    with sweep.cell_lock(runs / cell.name) as holder:  # another sweep is running the cell
+    [cell] = grid.cells(["random"], ["longstick"], [0], "quick", _short(100, 50))
+    with grid.cell_lock(runs / cell.name) as holder:  # another sweep is running the cell
         assert holder is None
-        [outcome] = sweep.sweep([cell], **common)
+        [outcome] = grid.run([cell], **common)
     assert outcome.status == "skipped" and outcome.note.startswith("in use by another sweep")
     with open(runs / cell.name / ".lock", "w") as lock:  # the method file, started by hand, is running it
         fcntl.flock(lock, fcntl.LOCK_EX)
         lock.write("process 4242")
         lock.flush()
-        [outcome] = sweep.sweep([cell], **common)
+        [outcome] = grid.run([cell], **common)
     assert outcome.status == "skipped" and outcome.note.startswith("in use by process 4242")
     assert not (runs / cell.name / "result.json").exists() and not subs.exists()  # nothing ran, nothing filed
     finished = tiny_board / "random__longstick__quick-custom" / "seed0" / "result.json"
     shutil.copyfile(finished, runs / cell.name / "result.json")  # the other process finished it
-    [outcome] = sweep.sweep([cell], **common)
+    [outcome] = grid.run([cell], **common)
     assert outcome.status == "done" and outcome.files["result.json"] == finished.read_bytes()
 
 
 def test_reused_rewards_are_never_read_or_written_through_a_link(tmp_path):
-    [cell] = sweep.grid(["xrlhf"], ["longstick"], [0], "quick")
-    grid = tmp_path / "grid"
-    source = grid / "xrlhf" / "longstick" / "quick" / "seed0"
+    [cell] = grid.cells(["xrlhf"], ["longstick"], [0], "quick")
+    rewards = tmp_path / "rewards"
+    source = rewards / "xrlhf" / "longstick" / "quick" / "seed0"
     source.mkdir(parents=True)
     (source / "reward.json").write_text("{}")
     secret = tmp_path / "id_rsa"
     secret.write_text("not a reward")
     (source / "reward.onnx").symlink_to(secret)
     with pytest.raises(ValueError, match=r"--reuse-rewards: .*reward\.onnx: is a symbolic link"):
-        sweep.sweep([cell], submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=ROOT,
-                    reuse_rewards=grid, progress=False)  # fmt: skip
+        grid.run([cell], submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=ROOT,
+                    reuse_rewards=rewards, progress=False)  # fmt: skip
     (source / "reward.onnx").unlink()
     (source / "reward.onnx").write_bytes(b"an artefact")
     out = tmp_path / "runs" / cell.name
     out.mkdir(parents=True)
     (out / "reward.onnx").symlink_to(tmp_path / "made-through-a-dangling-link")
-    sweep.seed_reward(cell, grid, out)
+    grid.seed_reward(cell, rewards, out)
     assert not (tmp_path / "made-through-a-dangling-link").exists()
     assert (out / "reward.onnx").read_bytes() == b"an artefact" and not (out / "reward.onnx").is_symlink()
 
@@ -285,8 +285,8 @@ def test_reused_rewards_are_never_read_or_written_through_a_link(tmp_path):
 def test_a_run_folder_that_is_a_link_fails_its_cell_not_the_sweep(tmp_path):
     (tmp_path / "runs").mkdir()
     (tmp_path / "elsewhere").mkdir()
-    cells = sweep.grid(["random"], ["longstick"], [0], "quick")
+    cells = grid.cells(["random"], ["longstick"], [0], "quick")
     (tmp_path / "runs" / cells[0].name).symlink_to(tmp_path / "elsewhere")
-    [outcome] = sweep.sweep(cells, submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=ROOT, progress=False)
+    [outcome] = grid.run(cells, submissions=tmp_path / "subs", runs=tmp_path / "runs", repo=ROOT, progress=False)
     assert outcome.status == "failed" and "a symbolic link, not a folder" in outcome.note
     assert not any((tmp_path / "elsewhere").iterdir())
