@@ -158,11 +158,14 @@ class LabelsUsed:
     def of(cls, type: str, labels: Any) -> LabelsUsed:
         """From a labeler's output: its ``n_labels`` (each output's docstring says what one label is) and ``params``.
 
-        ``len()`` can be the wrong count (``quality_buckets``'s output holds a few buckets of hundreds of
-        ratings), so it is read only from an output without ``n_labels``: one label per item.
+        Never ``len()``: ``quality_buckets``'s output holds a few buckets of hundreds of ratings. A
+        labeler's output of one's own without ``n_labels`` is a ``TypeError`` saying so.
         """
-        count = labels.n_labels if hasattr(labels, "n_labels") else len(labels)
-        return cls(type=type, count=count, params=labels.params)
+        if not hasattr(labels, "n_labels"):
+            kind = labels.__class__.__name__
+            raise TypeError(f"a labeler's output records its own label count: {kind} has no n_labels "
+                            "(how many labels it holds; mqme_bench.data.labels' outputs show how)")  # fmt: skip
+        return cls(type=type, count=int(labels.n_labels), params=labels.params)
 
 
 def jsonable(value: Any) -> Any:

@@ -9,7 +9,7 @@ The ``defaults`` variant is the reward-quality grid's own cell
 (``leaderboard/results/xrlhf_robust/mediumstick/quick/``), not rerun.
 
     python scripts/ablation.py --jobs 2 --commit
-    python scripts/ablation.py --table        # the README's Markdown table from the cells there are
+    python scripts/ablation.py --table        # the Markdown table (docs/methods.md) from the cells there are
 """
 
 from __future__ import annotations

@@ -66,13 +66,14 @@ def test_every_other_labeler_counts_one_label_per_item(labeler, expected):
     assert LabelsUsed.of("x", labels) == LabelsUsed("x", expected, labels.params)
 
 
-def test_an_output_without_n_labels_counts_its_items():
+def test_an_output_without_n_labels_is_refused_never_counted_by_len():
     class Plain(list):
         @property
         def params(self) -> dict:
             return {"labeler": "mine"}
 
-    assert LabelsUsed.of("mine", Plain([1, 2, 3])) == LabelsUsed("mine", 3, {"labeler": "mine"})
+    with pytest.raises(TypeError, match="n_labels"):
+        LabelsUsed.of("mine", Plain([1, 2, 3]))
 
 
 def _committed_labels():

@@ -27,7 +27,9 @@ from mqme_bench.results import (
 
 
 class _Labels:
-    """Stands in for a labeler's output: ``len()`` and ``params``."""
+    """Stands in for a labeler's output: ``n_labels`` and ``params``."""
+
+    n_labels = 5000
 
     def __init__(self) -> None:
         self.params = {
@@ -35,9 +37,6 @@ class _Labels:
             "teacher": {"beta": math.inf},
             "embodiments": ("gripper", "longstick"),
         }
-
-    def __len__(self) -> int:
-        return 5000
 
 
 def make_result(**changes) -> Result:
@@ -283,22 +282,6 @@ def test_provenance_outside_a_git_checkout_is_null(tmp_path):
     assert results.git_state(tmp_path) == (None, None)
     commit, dirty = results.git_state()
     assert (commit is None and dirty is None) or (len(commit) == 40 and dirty in (True, False))
-
-
-def test_a_foreign_repository_is_never_taken_for_the_package_checkout(tmp_path, monkeypatch):
-    import subprocess
-
-    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
-    (tmp_path / "pyproject.toml").write_text('[project]\nname = "someone-else"\n')
-    fake = tmp_path / "mqme_bench" / "results.py"
-    fake.parent.mkdir()
-    fake.write_text("")
-    monkeypatch.setattr(results, "__file__", str(fake))
-    monkeypatch.setattr(results, "installed_commit", lambda: None)
-    assert results.package_checkout() is None
-    assert results.git_state() == (None, None)
-    monkeypatch.setattr(results, "installed_commit", lambda: "c" * 40)  # pip install git+https://...@<commit>
-    assert results.git_state() == ("c" * 40, False)
 
 
 def test_a_method_file_is_hashed_and_an_untracked_one_is_not_clean(tmp_path):

@@ -134,7 +134,7 @@ class Robot:
             spring = pm.DampedRotarySpring(body, eye, 0, 0.1, 3e-3)
             # The original sets max_bias 3 and max_force 0.001, but pymunk 5.6 never applies a
             # spring's max_force while pymunk 7 clamps the torque to it. Leaving it unset keeps
-            # the original's dynamics: its eyes drag on the robot's turns (measured, see README).
+            # the original's dynamics: its eyes drag on the robot's turns (measured, see docs/fidelity.md).
             spring.max_bias = 3.0
             space.add(eye, spring)
             self.eyes.append(eye)

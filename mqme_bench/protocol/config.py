@@ -183,7 +183,8 @@ QUICK: Final = ProtocolConfig(
     checkpoint_every=10_000,
 )
 """CPU-sized: 256-unit MLPs, batch 256, lr 3e-4, 50k steps. One ground-truth seed on MediumStick took
-17.5 min on a 2-core CPU with one torch thread (two runs at once), eval_score 0.0 -> 0.43 (the README has the curve)."""
+17.5 min on a 2-core CPU with one torch thread (two runs at once), eval_score 0.0 -> 0.43
+(docs/protocol.md has the curve)."""
 
 SMOKE: Final = replace(
     QUICK,
