@@ -3,8 +3,8 @@
 #
 #   scripts/all_embodiments.sh rewards   # the reward stage + stress metrics of every (method, embodiment, seed)
 #   scripts/all_embodiments.sh rl        # the RL stage, seed 0 of every (method, embodiment), then seed 1, ...
-#   scripts/all_embodiments.sh extra     # the label-budget and teacher studies (reward stages), then the
-#                                            # gt_dense_sac and xrlhf_1k rows on MediumStick (RL), seed by seed
+#   scripts/all_embodiments.sh labels    # the label-budget and teacher studies (reward stages)
+#   scripts/all_embodiments.sh extra     # the gt_dense_sac and xrlhf_1k rows on MediumStick (RL), seed by seed
 #   scripts/all_embodiments.sh robust    # xrlhf_robust on MediumStick: its reward stages (Table 1), then its
 #                                            # RL stages, on one core beside its ablation (scripts/ablation.py)
 #
@@ -78,9 +78,11 @@ case "${1:-}" in
         --rebuild "$MAIN/leaderboard" --commit
     done
     ;;
-  extra)
+  labels)
     "$PYTHON" "$WT_SCRIPTS/label_study.py" --root "$MAIN/leaderboard/label-study" --study budget --jobs 2 --commit
     "$PYTHON" "$WT_SCRIPTS/label_study.py" --root "$MAIN/leaderboard/label-study" --study teacher --jobs 2 --commit
+    ;;
+  extra)
     for seed in 0 1 2 3 4; do
       "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods gt_dense_sac,xrlhf_1k --holdout mediumstick \
         --seeds "$seed" --config quick --jobs 2 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
@@ -100,7 +102,7 @@ case "${1:-}" in
     wait
     ;;
   *)
-    echo "usage: $0 rewards|rl|extra|robust" >&2
+    echo "usage: $0 rewards|labels|rl|extra|robust" >&2
     exit 2
     ;;
 esac
