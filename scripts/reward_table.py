@@ -14,8 +14,9 @@ present) and prints two tables for one held-out embodiment and config, and a thi
 
 ``--readme README.md`` writes each table between its markers wherever they are: in that file and in
 every ``docs/*.md`` beside it (``<!-- reward-table:start -->`` ... ``<!-- reward-table:end -->`` holds
-tables 1 and 2, ``<!-- reward-transfer:start -->`` ... ``<!-- reward-transfer:end -->`` table 3), and
-names the files it changed.
+tables 1 and 2, ``<!-- reward-transfer:start -->`` ... ``<!-- reward-transfer:end -->`` table 3,
+``<!-- ablation:start -->`` ... ``<!-- ablation:end -->`` the ablation table of ``scripts/ablation.py``),
+and names the files it changed.
 
     python scripts/reward_table.py --embodiment mediumstick --config quick
     python scripts/reward_table.py --readme README.md      # README.md and docs/*.md, by marker
@@ -196,8 +197,15 @@ def transfer_table(root: Path, config: str) -> str:
 
 
 def blocks(root: Path, embodiment: str, config: str) -> dict[str, str]:
-    """The text of every generated block, by marker name: tables 1 and 2, and table 3."""
-    return {"reward-table": table(root, embodiment, config), "reward-transfer": transfer_table(root, config)}
+    """The text of every generated block, by marker name: tables 1 and 2, table 3, and the ablation of
+    ``xrlhf_robust`` (``scripts/ablation.py``, its cells in ``ablation/`` beside ``root``)."""
+    from ablation import table as ablation_table
+
+    return {
+        "reward-table": table(root, embodiment, config),
+        "reward-transfer": transfer_table(root, config),
+        "ablation": ablation_table(root.parent / "ablation") + "\n",
+    }
 
 
 def _markers(name: str) -> re.Pattern[str]:

@@ -37,7 +37,7 @@ def test_every_marked_table_matches_the_committed_results():
         assert holders, f"no file holds the {name} markers"
         for path in holders:
             assert _block(path.read_text(), name) == text, (
-                f"{path.relative_to(ROOT)}: rerun python leaderboard/reward_table.py --readme README.md"
+                f"{path.relative_to(ROOT)}: rerun python scripts/reward_table.py --readme README.md"
             )
     transfer_head = "| held-out gripper | held-out shortstick | held-out mediumstick | held-out longstick |"
     assert transfer_head in texts["reward-transfer"]
@@ -45,7 +45,8 @@ def test_every_marked_table_matches_the_committed_results():
 
 def test_the_readme_keeps_the_transfer_table_and_the_methods_page_the_per_method_tables():
     assert "<!-- reward-transfer:start -->" in (ROOT / "README.md").read_text()
-    assert "<!-- reward-table:start -->" in (ROOT / "docs" / "methods.md").read_text()
+    methods = (ROOT / "docs" / "methods.md").read_text()
+    assert "<!-- reward-table:start -->" in methods and "<!-- ablation:start -->" in methods
 
 
 def test_readme_rewrites_the_blocks_of_the_readme_and_of_the_docs_pages_beside_it(tmp_path):
