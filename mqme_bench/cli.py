@@ -8,14 +8,16 @@ import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import cast
 
 import gymnasium as gym
 import imageio.v3 as iio
 import numpy as np
+from numpy.typing import NDArray
 from tqdm import tqdm
 
 import mqme_bench
-from mqme_bench.envs.sweep import LAYOUTS
+from mqme_bench.envs.sweep import LAYOUTS, SweepEnv
 from mqme_bench.results import current_umask
 
 POLICIES = ("expert", "random", "forward")
@@ -45,15 +47,16 @@ def render_rollout(args: argparse.Namespace) -> int:
     _check_output(out)
     _check_video_writer(out)
     env = gym.make(args.env_id, render_size=args.size, layout=args.layout, view=args.view)
-    policy = make_policy(args.policy, env.unwrapped.embodiment.name, args.seed)
+    policy = make_policy(args.policy, cast(SweepEnv, env.unwrapped).embodiment.name, args.seed)
     _, info = env.reset(seed=args.seed)
-    frames = [env.render()]
+    frames = [cast(NDArray[np.uint8], env.render())]  # a SweepEnv renders rgb_array frames
     episode_return, truncated, terminated = 0.0, False, False
+    assert env.spec is not None  # gymnasium.make sets it
     with tqdm(total=env.spec.max_episode_steps, desc=f"{args.env_id} ({args.policy})", unit="step") as bar:
         while not (terminated or truncated):
             _, reward, terminated, truncated, info = env.step(policy(info))
             episode_return += float(reward)
-            frames.append(env.render())
+            frames.append(cast(NDArray[np.uint8], env.render()))
             bar.update()
             bar.set_postfix(blocks_in_goal=info["blocks_in_goal"])
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -274,7 +274,8 @@ def _seed_everything(run: RunArgs) -> str:
     try:
         import numba
 
-        numba.set_num_threads(min(run.torch_threads, numba.config.NUMBA_NUM_THREADS))
+        # numba.config sets its settings at import through globals(): a type checker sees none of them.
+        numba.set_num_threads(min(run.torch_threads, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
     except (ImportError, ValueError):
         pass
     return device
@@ -305,7 +306,7 @@ def run_method(
     out, rewards = run_dir(run, name, config), reward_dir(run, name)
     device = _seed_everything(run)
     provenance = {"method_file": results.method_file_info(file), "method_args": method_args(args)}
-    sac = {
+    sac: dict[str, Any] = {
         "config": config,
         "out_dir": out,
         "embodiment": run.embodiment,
@@ -364,7 +365,7 @@ def _learned_reward(args: Any, name: str, folder: Path) -> tuple[Result, LoadedR
 def _differences(record: Result, args: Any, name: str) -> list[str]:
     """How a reward record differs from this run: ``"seed 1 (this run: 0)"``, ``"--iterations 3 (this run: 800)"``."""
     run: RunArgs = args.run
-    want = {"stage": "reward", "method": name, "--embodiment": get_embodiment(run.embodiment).name}
+    want: dict[str, object] = {"stage": "reward", "method": name, "--embodiment": get_embodiment(run.embodiment).name}
     want |= {"--seed": run.seed, "--config": run.config}
     got = {"stage": record.stage, "method": record.method, "--embodiment": record.embodiment, "--seed": record.seed}
     got["--config"] = str(record.config.get("name", "")).removesuffix("-custom")
@@ -500,7 +501,7 @@ def main(
     args = parse_args(args_type, paper=paper, smoke=smoke, argv=argv)
     default_name = name(args) if name is not None else None
     try:
-        result = run_method(args, learn_reward, file=file, name=default_name, ground_truth=ground_truth)  # type: ignore[arg-type]
+        result = run_method(args, learn_reward, file=file, name=default_name, ground_truth=ground_truth)
     except (ValueError, OSError, DatasetError, LeakageError, RuntimeError) as err:
         sys.exit(f"error: {err}")
     print(_summary(result))

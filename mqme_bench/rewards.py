@@ -153,6 +153,7 @@ def save_reward(
             external_data=False,
             verbose=False,
         )
+    assert program is not None  # dynamo=True always returns an ONNXProgram
     model = program.model_proto
     _strip_trace(model)
     meta = {
@@ -296,9 +297,9 @@ def load_reward(path: str | os.PathLike, threads: int = 1) -> LoadedReward:
             raise ValueError(f"kind {meta['kind']!r} is not one of {KINDS}")
         constants = _constant_bytes(model)
         if constants is None or constants > MAX_CONSTANT_BYTES:
-            size = "an unknown number of" if constants is None else str(constants)
+            amount = "an unknown number of" if constants is None else str(constants)
             raise ValueError(
-                f"its constant tensors (onnxruntime precomputes them on loading) take {size} bytes; "
+                f"its constant tensors (onnxruntime precomputes them on loading) take {amount} bytes; "
                 f"at most {MAX_CONSTANT_BYTES} are allowed, of a size known before running"
             )
     except (ValueError, onnx.checker.ValidationError, onnx.shape_inference.InferenceError) as err:

@@ -33,10 +33,12 @@ from contextlib import contextmanager, nullcontext
 from multiprocessing import get_context
 from multiprocessing.pool import Pool
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 import gymnasium as gym
 import numpy as np
 from filelock import FileLock, Timeout
+from gymnasium import spaces
 from tqdm import tqdm
 
 import mqme_bench
@@ -56,6 +58,9 @@ from mqme_bench.envs import geometry as g
 from mqme_bench.envs.embodiments import get_embodiment
 from mqme_bench.experts import make_expert
 
+if TYPE_CHECKING:
+    from mqme_bench.envs.sweep import SweepEnv
+
 SEED_STRIDE = 1_000_000
 MAX_ATTEMPTS_PER_EPISODE = 50  # give up (with a clear error) if a level stays out of reach
 CHUNK = 64  # candidate episodes simulated per round
@@ -70,7 +75,7 @@ def play_episode(embodiment: str, seed: int, noise: float, env_kwargs: dict | No
     _, info = env.reset(seed=seed)
     states, actions, rewards = [info["world_state"]], [], []
     truncated = terminated = False
-    dim = env.action_space.shape[0]
+    dim = cast(spaces.Box, env.action_space).shape[0]
     while not (truncated or terminated):
         if rng.random() < noise:
             action = rng.uniform(-1.0, 1.0, dim).astype(np.float32)
@@ -110,8 +115,9 @@ def play_near_miss(embodiment: str, seed: int, noise: float, env_kwargs: dict | 
     expert.reset()
     rng = np.random.default_rng([seed, 1])
     _, info = env.reset(seed=seed)
-    world, shapes = env.unwrapped._world, env.unwrapped.style.debris_shapes
-    dim = env.action_space.shape[0]
+    sweep = cast("SweepEnv", env.unwrapped)
+    world, shapes = sweep._world, sweep.style.debris_shapes
+    dim = cast(spaces.Box, env.action_space).shape[0]
     states, actions, rewards = [info["world_state"]], [], []
     truncated = terminated = False
     while not (truncated or terminated):

@@ -29,6 +29,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -135,7 +136,7 @@ class Episode:
         style = SceneStyle(embodiment=self.embodiment)
         if cache_dir is None:
             return get_renderer(style, size).render_batch(self.states)
-        hw = (size, size) if isinstance(size, int) else tuple(size)
+        hw = (size, size) if isinstance(size, int) else cast(tuple[int, int], tuple(size))
         path = frame_cache.entry_path(cache_dir, self.dataset_id, self.embodiment, self.split, self.episode_id, hw)
         key = frame_cache.content_key(self.states, style, hw)
         cached = frame_cache.read(path, key, (len(self.states), *hw, 3))
@@ -155,7 +156,7 @@ class EpisodeSet(Sequence[Episode]):
     def __len__(self) -> int:
         return len(self._episodes)
 
-    def __getitem__(self, i):  # type: ignore[override]
+    def __getitem__(self, i):
         if isinstance(i, slice):
             return EpisodeSet(self._episodes[i])
         return self._episodes[i]

@@ -305,7 +305,7 @@ class BucketLabels(Sequence):
     def __len__(self) -> int:
         return len(self.buckets)
 
-    def __getitem__(self, b):  # type: ignore[override]
+    def __getitem__(self, b):
         return self.buckets[b]
 
     @property
@@ -402,7 +402,9 @@ def goal_set(expert_episodes: EpisodeSet, *, held_out: str, per_embodiment: int 
     its row order do not depend on the input order.
     """
     _check_no_leak(expert_episodes, held_out)
-    states, names, taken = [], [], Counter()
+    states: list[NDArray[np.float64]] = []
+    names: list[str] = []
+    taken: Counter[str] = Counter()
     for i in _canonical_order(_identities(expert_episodes)).tolist():
         e = expert_episodes[i]
         if e.final_blocks == 3 and taken[e.embodiment] < per_embodiment:

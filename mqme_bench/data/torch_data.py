@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -90,6 +90,10 @@ class _ClipDataset(Dataset):
         self.cache_dir = cache_dir
         # In shared memory: workers (forked, spawned or persistent) see set_epoch.
         self._epoch = torch.zeros((), dtype=torch.int64).share_memory_()
+
+    if TYPE_CHECKING:  # each subclass defines its length
+
+        def __len__(self) -> int: ...
 
     @property
     def epoch(self) -> int:

@@ -161,7 +161,10 @@ def finger_inner_polygons(side: int) -> tuple[NDArray[np.float64], NDArray[np.fl
     return tuple(p + (0.0, LINE_THICKNESS) for p in polys)  # type: ignore[return-value]
 
 
-def _debris_tables(shapes: tuple[str, ...]) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+_DebrisTables = tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]
+
+
+def _debris_tables(shapes: tuple[str, ...]) -> _DebrisTables:
     """Packed local vertices ``(V, 2)``, per-debris vertex ranges ``(3, 2)`` and (bevel, circle radius) ``(3, 2)``."""
     verts, ranges, pads = [], [], []
     n = 0
@@ -175,7 +178,7 @@ def _debris_tables(shapes: tuple[str, ...]) -> tuple[NDArray[np.float64], NDArra
     return np.concatenate(verts), np.array(ranges, np.int64), np.array(pads)
 
 
-_TABLES: dict[tuple[str, ...], tuple] = {}
+_TABLES: dict[tuple[str, ...], _DebrisTables] = {}
 
 
 @numba.njit(cache=True, nogil=True)

@@ -18,7 +18,7 @@ import os
 import re
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Final
+from typing import Any, Final, TypeGuard
 
 import numba
 import numpy as np
@@ -413,7 +413,10 @@ MAX_FRAME_SIZE: Final = 2048
 
 def _parse_size(size: int | tuple[int, int]) -> tuple[int, int]:
     want = f"an int or (height, width) of ints in [8, {MAX_FRAME_SIZE}]"
-    is_int = lambda v: isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))  # noqa: E731
+
+    def is_int(v: object) -> TypeGuard[int | np.integer[Any]]:
+        return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
     if is_int(size):
         h = w = size
     elif isinstance(size, (tuple, list)) and len(size) == 2:

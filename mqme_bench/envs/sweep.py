@@ -112,14 +112,14 @@ class SweepEnv(gym.Env):
     _spec: EnvSpec | None = None
 
     @property
-    def spec(self) -> EnvSpec | None:  # type: ignore[override]
+    def spec(self) -> EnvSpec | None:
         """The registration this env was made from (``gymnasium.make`` sets it; checked against the embodiment)."""
         return self._spec
 
     @spec.setter
     def spec(self, spec: EnvSpec | None) -> None:
         registered = next((e for e in EMBODIMENTS.values() if spec is not None and e.env_id == spec.id), None)
-        if registered is not None and registered.name != self.embodiment.name:
+        if registered is not None and spec is not None and registered.name != self.embodiment.name:
             raise ValueError(
                 f"{spec.id} is the {registered.name} environment; embodiment={self.embodiment.name!r} would build "
                 f"another embodiment under its id (and its {registered.max_episode_steps}-step limit): "
@@ -150,9 +150,9 @@ class SweepEnv(gym.Env):
         for name, value in flags.items():
             if not isinstance(value, (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
-        for name, value, choices in (("obs_type", obs_type, OBS_TYPES), ("layout", layout, LAYOUTS)):
-            if value not in choices:
-                raise ValueError(f"unknown {name} {value!r}; choose one of {list(choices)}")
+        for name, choice, choices in (("obs_type", obs_type, OBS_TYPES), ("layout", layout, LAYOUTS)):
+            if choice not in choices:
+                raise ValueError(f"unknown {name} {choice!r}; choose one of {list(choices)}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"unknown render_mode {render_mode!r}; choose None or 'rgb_array'")
         self.obs_type = obs_type
@@ -168,7 +168,7 @@ class SweepEnv(gym.Env):
         self._frame_shape = (probe.height, probe.width, 3)
 
         dim = self.embodiment.action_dim
-        self.action_space = spaces.Box(-1.0, 1.0, (dim,), np.float32)
+        self.action_space: spaces.Box = spaces.Box(-1.0, 1.0, (dim,), np.float32)
         self.observation_space = self._observation_space()
         self._world: World | None = None
         self._state: NDArray[np.float64] | None = None
@@ -199,15 +199,15 @@ class SweepEnv(gym.Env):
         goal_color = "red"
         if self.random_colors:
             goal_color = g.COLOR_NAMES[rng.integers(len(g.COLOR_NAMES))]
-        debris_xy = g.DEMO_DEBRIS_XY
+        debris_xy: tuple[tuple[float, float], ...] = g.DEMO_DEBRIS_XY
         if self.layout == "random":
             y = float(rng.uniform(*g.RANDOM_LAYOUT_Y_RANGE))
             xs = rng.choice(g.RANDOM_LAYOUT_X_SLOTS, size=g.NUM_DEBRIS, replace=False)
             debris_xy = tuple((float(x), y) for x in xs)
-        shapes = ("square",) * g.NUM_DEBRIS
+        shapes: tuple[str, ...] = ("square",) * g.NUM_DEBRIS
         if self.random_shapes:
             shapes = tuple(g.DEBRIS_SHAPES[i] for i in rng.integers(len(g.DEBRIS_SHAPES), size=g.NUM_DEBRIS))
-        colors = ("red",) * g.NUM_DEBRIS
+        colors: tuple[str, ...] = ("red",) * g.NUM_DEBRIS
         if self.random_colors:
             colors = tuple(g.COLOR_NAMES[i] for i in rng.integers(len(g.COLOR_NAMES), size=g.NUM_DEBRIS))
         return Scene(debris_xy, shapes, colors, goal_color, dynamics)
@@ -257,21 +257,25 @@ class SweepEnv(gym.Env):
         self._world = None if recipe is None else World.replay(self.embodiment, *recipe)
 
     def _count_in_goal(self) -> int:
+        assert self._state is not None and self._world is not None  # set by reset()
         return int(g.blocks_in_goal(self._state, self._world.scene.debris_shapes)[0])
 
     def _dense_reward(self) -> float:
+        assert self._state is not None  # set by reset()
         ys = self._state[4:12:3]
         return -float(np.mean([0.0 if y > 0.88 else abs(g.GOAL_LINE_Y - y) for y in ys]))
 
     def _observation(self):
         if self.obs_type == "pixels":
             return self.render()
+        assert self._state is not None  # set by reset()
         state = state_observation(self._state, self.embodiment)
         if self.obs_type == "state":
             return state
         return {"state": state, "pixels": self.render()}
 
     def _info(self, blocks: int) -> dict[str, Any]:
+        assert self._state is not None  # set by reset()
         return {
             "blocks_in_goal": blocks,
             "eval_score": blocks / g.NUM_DEBRIS,

@@ -182,7 +182,7 @@ class World:
 
     def state(self) -> NDArray[np.float64]:
         """The world state: ``(STATE_DIM,)`` float64 poses, laid out as in ``geometry``."""
-        values = []
+        values: list[float] = []
         for b in self._pose_bodies:
             p = cp.cpBodyGetPosition(b)
             values += (p.x, p.y, cp.cpBodyGetAngle(b))

@@ -94,7 +94,7 @@ def reference_returns(embodiment: str, episodes: int = 50, seed: int = REFERENCE
                 else:
                     action = expert.act(info["world_state"])
                 _, reward, terminated, truncated, info = env.step(action)
-                total += reward
+                total += float(reward)
                 done = terminated or truncated
         means.append(total / episodes)
     env.close()

@@ -54,9 +54,11 @@ def run_scores(rows: Sequence[Row]) -> list[agg.RunScore]:
     out = []
     for row in rows:
         for r in row.results:
+            final = r.final
+            assert final is not None  # a submitted run holds every evaluation of its config
             tau = None if r.reward_metrics is None else r.reward_metrics.kendall_tau
             auc = float(np.mean([p.eval_score for p in r.curve]))
-            out.append(agg.RunScore(row.method, row.embodiment, r.seed, r.final.eval_score, auc, tau))
+            out.append(agg.RunScore(row.method, row.embodiment, r.seed, final.eval_score, auc, tau))
     return out
 
 
@@ -65,7 +67,7 @@ def overall(rows: Sequence[Row], config: str) -> Overall | None:
     mine = [r for r in rows if r.config == config]
     if not mine:
         return None
-    labels = {}
+    labels: dict[str, str] = {}
     for row in sorted(mine, key=lambda r: r.embodiment):
         labels.setdefault(row.method, row.labels)
     references = run_scores([r for r in mine if r.complete and r.method in agg.REFERENCE_METHODS])
@@ -83,6 +85,7 @@ def cells(ov: Overall) -> list[dict[str, str]]:
     out = []
     for m in ov.ranked:
         f = m.final
+        assert f is not None  # a ranked method is complete: it has every run
         out.append({
             "method": m.method,
             "runs": str(m.runs),
@@ -120,6 +123,7 @@ def reading(ov: Overall) -> list[str]:
     out = []
     for i in range(len(ranked) - 1):
         a, b = ranked[i], ranked[i + 1]
+        assert a.final is not None and b.final is not None  # ranked methods are complete
         (a_lo, a_hi), (b_lo, b_hi) = a.final.ci, b.final.ci
         if a_lo > b_hi:
             verdict = "the intervals do not overlap: the order is supported"

@@ -272,12 +272,13 @@ def scores_csv(rows: Sequence[Row], overalls: Sequence[overall.Overall]) -> str:
     writer.writerow(CSV_COLUMNS)
     for row in sorted(rows, key=lambda r: (r.config, r.embodiment, r.method)):
         for r in row.results:
-            m = r.reward_metrics
+            rm, final = r.reward_metrics, r.final
+            assert final is not None  # a submitted run holds every evaluation of its config
             writer.writerow([
-                r.method, r.config["name"], r.embodiment, r.seed, int(row.complete), r.final.step,
-                repr(r.final.eval_score), repr(r.final.eval_return),
-                "" if m is None or m.kendall_tau is None else repr(m.kendall_tau),
-                "" if m is None or m.pairwise_accuracy is None else repr(m.pairwise_accuracy),
+                r.method, r.config["name"], r.embodiment, r.seed, int(row.complete), final.step,
+                repr(final.eval_score), repr(final.eval_return),
+                "" if rm is None or rm.kendall_tau is None else repr(rm.kendall_tau),
+                "" if rm is None or rm.pairwise_accuracy is None else repr(rm.pairwise_accuracy),
                 row.labels, "" if r.reward.learning_wall_time_s is None else f"{r.reward.learning_wall_time_s:.1f}",
                 f"{r.wall_time_s:.1f}", r.reward.artefact_sha256 or "", r.git_commit or "",
                 *("" if np.isnan(v) else f"{v:.4f}" for v in

@@ -22,10 +22,11 @@ import warnings
 from collections import deque
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, cast
 
 import numpy as np
 import torch
+from numpy.typing import NDArray
 from stable_baselines3 import SAC
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -43,6 +44,7 @@ _FATAL_ERRNOS: Final = frozenset({errno.EIO, errno.EACCES, errno.EPERM, errno.EN
 """I/O errors that say nothing about the checkpoint itself: the run stops and touches nothing."""
 _REPLAY_ARRAYS: Final = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 _UNREADABLE: Final = ".unreadable"
+_LegacyState = tuple[str, NDArray[np.uint32], int, int, float]
 
 
 class CheckpointError(RuntimeError):
@@ -60,7 +62,8 @@ def _save_checkpoint(folder: Path, model: _SAC, venv: VecEnv, state: dict[str, A
     tmp = folder / f"{name}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    numpy_state = np.random.get_state()  # noqa: NPY002 - SB3 samples replay minibatches from it
+    # The legacy global generator is an MT19937: its legacy state is the tuple form.
+    numpy_state = cast(_LegacyState, np.random.get_state())  # noqa: NPY002 - SB3 samples replay minibatches from it
     python_state = random.getstate()
     doc = {
         "format": CHECKPOINT_FORMAT,
@@ -83,6 +86,8 @@ def _save_checkpoint(folder: Path, model: _SAC, venv: VecEnv, state: dict[str, A
             "action_space": model.action_space.np_random.bit_generator.state,
         },
     }
+    # _new_model's SAC learns its temperature ("auto_..."): it holds both from construction on, and its buffer.
+    assert model.log_ent_coef is not None and model.ent_coef_optimizer is not None
     tensors = {
         "policy": model.policy.state_dict(),
         "actor_optimizer": model.actor.optimizer.state_dict(),
@@ -94,6 +99,7 @@ def _save_checkpoint(folder: Path, model: _SAC, venv: VecEnv, state: dict[str, A
     }
     torch.save(tensors, tmp / "tensors.pt")
     buffer = model.replay_buffer
+    assert buffer is not None
     arrays = {k: getattr(buffer, k) for k in _REPLAY_ARRAYS}
     np.savez(tmp / "replay.npz", numpy_keys=numpy_state[1], pos=buffer.pos, full=buffer.full, **arrays)
     (tmp / "state.json").write_text(json.dumps(results.jsonable(doc), allow_nan=False))
@@ -123,10 +129,12 @@ def _restore(
     model.policy.load_state_dict(tensors["policy"])
     model.actor.optimizer.load_state_dict(tensors["actor_optimizer"])
     model.critic.optimizer.load_state_dict(tensors["critic_optimizer"])
+    assert model.log_ent_coef is not None and model.ent_coef_optimizer is not None  # as in _save_checkpoint
     with torch.no_grad():
         model.log_ent_coef.copy_(tensors["log_ent_coef"])
     model.ent_coef_optimizer.load_state_dict(tensors["ent_coef_optimizer"])
     buffer = model.replay_buffer
+    assert buffer is not None
     for k in _REPLAY_ARRAYS:
         if arrays[k].shape != getattr(buffer, k).shape:
             raise ValueError(f"replay buffer {k} has shape {arrays[k].shape}, want {getattr(buffer, k).shape}")

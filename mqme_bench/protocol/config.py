@@ -87,6 +87,7 @@ class ProtocolConfig:
     def __post_init__(self) -> None:
         if not results.NAME_PATTERN.match(self.name):
             raise ValueError(f"config name {self.name!r} must be letters, digits and _ . + -")
+        positive: tuple[str, ...]
         positive = ("total_steps", "buffer_size", "batch_size", "target_update_interval", "frame_stack", "n_envs")
         positive += ("gradient_steps", "eval_every", "eval_episodes", "checkpoint_every")
         for name in positive:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,14 +31,14 @@ class _Evaluator:
 
     def __call__(self, act: Callable[[NDArray[np.float32]], NDArray[np.float32]], step: int) -> EvalPoint:
         obs = np.stack([env.reset(seed=EVAL_SEED_BASE + j)[0] for j, env in enumerate(self.envs)])
-        frames = [self.envs[0].render()] if self.video_dir is not None else []
+        frames = [self._frame()] if self.video_dir is not None else []
         returns = np.zeros(len(self.envs))
         while True:
             out = [env.step(a) for env, a in zip(self.envs, act(obs))]
             obs = np.stack([o[0] for o in out])
-            returns += [o[1] for o in out]
+            returns += [float(o[1]) for o in out]
             if self.video_dir is not None:
-                frames.append(self.envs[0].render())
+                frames.append(self._frame())
             ends = [o[2] or o[3] for o in out]
             if all(ends):
                 break
@@ -47,6 +48,10 @@ class _Evaluator:
             _write_video(self.video_path(step), frames)
         blocks = np.array([o[4]["blocks_in_goal"] for o in out])
         return EvalPoint(step=step, eval_score=float(blocks.mean() / NUM_DEBRIS), eval_return=float(returns.mean()))
+
+    def _frame(self) -> NDArray[np.uint8]:
+        """The first episode's current frame (a SweepEnv renders ``(H, W, 3)`` uint8 rgb_array frames)."""
+        return cast(NDArray[np.uint8], self.envs[0].render())
 
     def video_path(self, step: int) -> Path:
         """Where the evaluation at ``step`` writes its video (with a ``video_dir``)."""

@@ -43,7 +43,7 @@ from mqme_bench.protocol.checkpoints import (
 from mqme_bench.protocol.config import MAX_SEED, SEED_BLOCK, ProtocolConfig
 from mqme_bench.protocol.envs import make_training_env
 from mqme_bench.protocol.evaluation import _Evaluator, random_policy_reference
-from mqme_bench.protocol.sac import _new_model, resolve_device
+from mqme_bench.protocol.sac import _SAC, _new_model, resolve_device
 from mqme_bench.protocol.tracking import Tracking, _import_wandb, _Progress, _Scalars, _summary_writer, show_progress
 from mqme_bench.results import DatasetUsed, EvalPoint, LabelsUsed, MethodFile, Result, RewardInfo
 from mqme_bench.run_key import RunKey
@@ -230,7 +230,7 @@ def _prepare(
     )
 
 
-def _start_or_resume(prepared: _PreparedRun, ckpt_dir: Path, venv: VecEnv) -> tuple[SAC, dict[str, Any], bool]:
+def _start_or_resume(prepared: _PreparedRun, ckpt_dir: Path, venv: VecEnv) -> tuple[_SAC, dict[str, Any], bool]:
     """The model and run state of the newest checkpoint, else a new model (the reward scored unless it was given).
 
     The state is what a checkpoint saves: ``identity``, ``curve``, ``wall_time_s``, ``resumed_at``

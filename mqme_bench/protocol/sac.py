@@ -44,7 +44,8 @@ class _SAC(SAC):
     @contextlib.contextmanager
     def _recording_q_values(self):
         """The twin critics' mean Q of the replayed (state, action) pairs of one update (their first call)."""
-        forward, seen = self.critic.forward, []
+        forward = self.critic.forward
+        seen: list[float] = []
 
         def record(*inputs):
             q = forward(*inputs)
@@ -52,7 +53,8 @@ class _SAC(SAC):
                 seen.extend(float(v.detach().mean()) for v in q)
             return q
 
-        self.critic.forward = record
+        critic: Any = self.critic  # forward is replaced on this one instance, and deleted again below
+        critic.forward = record
         try:
             yield seen
         finally:
