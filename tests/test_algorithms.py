@@ -1,6 +1,6 @@
 """Every ``algorithms/*.py`` with a tiny budget: the reward stage, then SAC with the saved reward.
 
-The method tests are parametrised over the benchmark's own registry (``sweep.learned_methods``,
+The method tests are parametrised over the benchmark's own registry (``grid.learned_methods``,
 the shipped methods plus every method file of one's own in ``algorithms/``, and the null rows), so
 a new ``algorithms/<name>.py`` is tested without being listed here. They run each file as its
 ``__main__`` in this process (``conftest.run_script``: the same arguments, the same code path, no
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from conftest import ALGORITHMS, run_script
 
-from mqme_bench import data, sweep
+from mqme_bench import data, grid
 from mqme_bench.method import SMOKE_METHOD_ARGS
 from mqme_bench.metrics import reward_metrics
 from mqme_bench.protocol import ProtocolConfig
@@ -27,7 +27,7 @@ from mqme_bench.rewards import load_reward
 ROOT = ALGORITHMS.parent
 SMOKE_RUN = ("--config", "smoke", "--embodiment", "longstick", "--torch-threads", "1", "--no-progress")
 """A seed of ``--config smoke`` (``protocol.SMOKE`` and ``method.SMOKE_METHOD_ARGS``) on held-out LongStick."""
-METHODS = [*sweep.learned_methods(ROOT), *sweep.NULL_ROWS]
+METHODS = [*grid.learned_methods(ROOT), *grid.NULL_ROWS]
 """Every method that makes a reward: the shipped ones, one's own in ``algorithms/``, the null rows."""
 BRANCHES = {"xprefs": ("--goal", "goalset")}
 """Flags that take a method down the branch the grid does not run (xprefs' goal from G*, not the origin)."""
@@ -91,15 +91,15 @@ def test_the_rl_stage_needs_a_learned_reward(tmp_path):
 
 def test_every_method_file_is_tested_here():
     """Every file in ``algorithms/`` is one of the methods below or a reference row (ground truth, random)."""
-    files = {sweep.method_spec(m).file for m in METHODS}
-    references = {spec.file for spec in sweep.METHODS.values() if spec.reward != "learned"}
+    files = {grid.method_spec(m).file for m in METHODS}
+    references = {spec.file for spec in grid.METHODS.values() if spec.reward != "learned"}
     assert {p.name for p in ALGORITHMS.glob("*.py")} == files | references
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", METHODS)
 def test_each_method_learns_a_portable_reward_then_trains_sac_with_it(name, built, tmp_path):
-    spec = sweep.method_spec(name)
+    spec = grid.method_spec(name)
     common = [*spec.args, *BRANCHES.get(name, ()), *SMOKE_RUN, "--out-dir", str(tmp_path)]
     run_script(ALGORITHMS / spec.file, *common, "--stage", "reward")
     record = read_result(tmp_path / "reward.json")

@@ -11,9 +11,11 @@ change that moves them, a refactor, a dependency upgrade or the protocol itself,
 ``GOLDEN_PROTOCOL`` on purpose and record the new values beside the old, with the reason in the commit;
 a failing test prints the new value. Recorded on CPU (AMD EPYC) with torch 2.14.1, onnx 1.23.2,
 stable-baselines3 2.9.2 and numpy 2.4.6: each value came out the same in four fresh processes, two at
-commit b43aee7 and two in a working tree with other changes to the library. The runs here are the method
-files run as ``__main__`` in the test process (``conftest.run_script``), after whatever else that process
-ran: the values must not depend on it (every run seeds its generators and sets its thread count itself).
+commit b43aee7 and two in a working tree with other changes to the library. Each run here is the method
+file in a fresh process, as the command line runs it: torch's numerics depend on the state of its thread
+pool when ``--torch-threads`` takes effect (xrlhf's tiny reward stage trains to other weights if anything
+called into torch's thread pool first, ``torch.get_num_threads()`` alone is enough), so a run inside the test
+process, after other tests, is not the program the leaderboard's rows came from.
 """
 
 from __future__ import annotations
@@ -21,12 +23,14 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
 import pytest
 import torch
-from conftest import ALGORITHMS, run_script
+from conftest import ALGORITHMS
 
 pytestmark = pytest.mark.slow
 
@@ -59,7 +63,9 @@ MOVED = f"moved: bump GOLDEN_PROTOCOL (now {GOLDEN_PROTOCOL}) on purpose and rec
 
 
 def _run(script: str, *args: str) -> None:
-    run_script(ALGORITHMS / script, *TINY_SAC, *args)
+    """``python algorithms/<script> <TINY_SAC> <args>`` in a fresh process (the module docstring says why)."""
+    done = subprocess.run([sys.executable, str(ALGORITHMS / script), *TINY_SAC, *args], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-3000:]
 
 
 def policy_digest(model_zip: Path) -> str:
