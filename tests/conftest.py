@@ -44,10 +44,12 @@ TINY_PROTOCOL = replace(
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """A test that needs ``tiny_board`` is ``slow``: the board is 15 sweep cells, each its own process."""
+    """A test that needs ``tiny_board`` is ``slow`` (the board is 15 sweep cells, each its own process), and all such
+    tests run on one xdist worker (``--dist loadgroup``), so no other worker waits on the board's lock."""
     for item in items:
         if "tiny_board" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.slow)
+            item.add_marker(pytest.mark.xdist_group("tiny_board"))
 
 
 @pytest.fixture(params=mqme_bench.ENV_IDS)

@@ -131,8 +131,8 @@ def _no_manifest(sub: Path) -> None:
 def test_a_tampered_submission_is_refused_naming_the_file_and_the_problem(tiny_board, tmp_path, tamper, message):
     sub = copy(tiny_board, "xrlhf", tmp_path)
     tamper(sub)
-    with pytest.raises(SubmissionError) as info:
-        validate(sub, rescore=True)
+    with pytest.raises(SubmissionError) as info:  # rescoring (seconds per seed) only where it is what finds it
+        validate(sub, rescore=tamper is _metrics_that_the_artefact_does_not_give)
     assert message in str(info.value), str(info.value)
 
 
