@@ -301,6 +301,10 @@ def _local(cells: Sequence[Cell], repo: Path, runs: Path, jobs: int) -> Iterable
             yield future.result()
 
 
+_RAY_NICENESS: Final = "RAY_worker_niceness"
+"""The environment variable a Ray node reads its workers' niceness from when it starts."""
+
+
 def _ray(cells: Sequence[Cell], repo: Path, runs: Path, address: str | None) -> Iterable[Outcome]:
     try:
         import ray
@@ -308,7 +312,17 @@ def _ray(cells: Sequence[Cell], repo: Path, runs: Path, address: str | None) -> 
         raise RuntimeError("--backend ray needs Ray: pip install 'mqme-bench[ray]'") from err
     started_here = not ray.is_initialized()
     if started_here:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        # A local Ray runs its workers at niceness 15 unless told otherwise: a cell there would get a
+        # thirtieth of a core beside any other process, where the local backend's cells run at the
+        # user's own priority. A cluster (``address``) keeps its own setting.
+        before = os.environ.get(_RAY_NICENESS)
+        if address is None and before is None:
+            os.environ[_RAY_NICENESS] = "0"
+        try:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        finally:
+            if before is None:
+                os.environ.pop(_RAY_NICENESS, None)
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(run_cell)
         pending = [task.remote(c, str(repo), str(runs)) for c in cells]
