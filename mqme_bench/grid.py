@@ -483,7 +483,7 @@ def after_filing(
                 print(f"leaderboard not rebuilt: {err}", file=sys.stderr)
         if repo is not None:
             message = f"Leaderboard sweep: {cell.method} seed {cell.seed} ({cell.label}, held-out {cell.embodiment})"
-            _commit(repo, paths, message)
+            commit_paths(repo, paths, message)
 
     return hook
 
@@ -499,7 +499,9 @@ def _tracked(folder: Path) -> list[Path]:
     return [Path(top) / line for line in done.stdout.splitlines()]
 
 
-def _commit(repo: Path, paths: list[Path], message: str) -> None:
+def commit_paths(repo: Path, paths: list[Path], message: str) -> None:
+    """Commit only ``paths`` (added, changed or removed) in the git checkout ``repo``, nothing else staged there,
+    retrying for five minutes while another git process holds the index; a warning on stderr if it never can."""
     rel = sorted({str(p.resolve().relative_to(repo)) for p in paths})
     for _ in range(60):  # another git process may hold the index for a moment
         if subprocess.run(["git", "-C", str(repo), "add", "-A", "--", *rel], capture_output=True).returncode == 0:

@@ -64,17 +64,8 @@ def repository(root: Path) -> Path:
     return Path(top.stdout.strip())
 
 
-def commit(repo: Path, paths: list[Path], message: str) -> None:
-    """Commit only ``paths`` in ``repo``, retrying while another git process holds the index."""
-    rel = [str(p.resolve().relative_to(repo)) for p in paths]
-    for _ in range(60):
-        if subprocess.run(["git", "-C", str(repo), "add", "--", *rel], capture_output=True).returncode == 0:
-            done = subprocess.run(["git", "-C", str(repo), "commit", "-q", "-m", message, "--only", "--", *rel],
-                                  capture_output=True, text=True)  # fmt: skip
-            if done.returncode == 0:
-                return
-        time.sleep(5)
-    print(f"could not commit {rel}", file=sys.stderr)
+commit = grid.commit_paths
+"""Commit only the given paths in a checkout (``mqme_bench.grid.commit_paths``): each finished cell on its own."""
 
 
 def main() -> int:
