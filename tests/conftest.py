@@ -1,5 +1,5 @@
 """Shared fixtures: the registered env ids, short seeded rollouts, method files run in this process, and a tiny
-leaderboard made by the sweep (a test that needs it is ``slow``: the sweep runs 15 cells in subprocesses)."""
+leaderboard filed as the sweep files it (a test that needs it is ``slow``: 15 method runs)."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from filelock import FileLock
 import mqme_bench
 from mqme_bench import grid
 from mqme_bench.data import Episode
+from mqme_bench.leaderboard import submission
 from mqme_bench.protocol import PAPER
 
 DATA = Path(__file__).parent / "data"
@@ -44,7 +45,7 @@ TINY_PROTOCOL = replace(
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """A test that needs ``tiny_board`` is ``slow`` (the board is 15 sweep cells, each its own process), and all such
+    """A test that needs ``tiny_board`` is ``slow`` (the board is 15 method runs), and all such
     tests run on one xdist worker (``--dist loadgroup``), so no other worker waits on the board's lock."""
     for item in items:
         if "tiny_board" in getattr(item, "fixturenames", ()):
@@ -129,19 +130,25 @@ HELD_OUT = "longstick"
 
 @pytest.fixture(scope="session")
 def tiny_board(tmp_path_factory: pytest.TempPathFactory, worker_id: str) -> Path:
-    """Real submissions of random, gt_sac and xrlhf (5 seeds, a 100-step protocol), made once by the sweep."""
+    """Real submissions of random, gt_sac and xrlhf (5 seeds, a 100-step protocol), as the sweep files them.
+
+    Each seed is its method file's command line, run in this process (``run_script``), then filed by the
+    sweep's own ``submission.file_seed`` with the cell's command: the same folders, manifests and bytes
+    a sweep makes, without a process per seed. The sweep's subprocesses are ``tests/test_grid.py``'s.
+    """
     base = tmp_path_factory.getbasetemp()
     root = (base if worker_id == "master" else base.parent) / "tiny-board"  # one per session, shared by workers
     with FileLock(str(root) + ".lock"):
         if not (root / "done").exists():
             shutil.rmtree(root, ignore_errors=True)
-            common = {"submissions": root / "submissions", "runs": root / "runs", "repo": ROOT, "jobs": 2,
-                      "progress": False}  # fmt: skip
-            seeds = range(5)
             for methods, extra in ((["random", "gt_sac"], TINY_SAC), (["xrlhf"], TINY_SAC + TINY_REWARD)):
-                cells = grid.cells(methods, [HELD_OUT], seeds, "quick", extra)
-                outcomes = grid.run(cells, **common)
-                assert all(o.status == "done" for o in outcomes), [o.note for o in outcomes]
+                for cell in grid.cells(methods, [HELD_OUT], range(5), "quick", extra):
+                    out = root / "runs" / cell.name
+                    script, *argv = cell.command()[1:]
+                    run_script(ROOT / script, *argv, "--out-dir", str(out), "--no-progress", "--torch-threads", "1")
+                    files = {name: (out / name).read_bytes() for name in cell.files()}
+                    command = cell.command(seed="{seed}")
+                    submission.file_seed(root / "submissions", cell.key, files, command=command, repo=ROOT)
             (root / "done").touch()
     return root / "submissions"
 
