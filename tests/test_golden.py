@@ -32,7 +32,7 @@ import pytest
 import torch
 from conftest import ALGORITHMS
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("golden")]  # one worker: reward_runs is made once
 
 GOLDEN_PROTOCOL = 1
 # Frozen: the golden values belong to these flags (tests/test_algorithms.py's TINY_SAC on the day of recording).
