@@ -7,6 +7,8 @@
 #   scripts/all_embodiments.sh extra     # the gt_dense_sac and xrlhf_1k rows on MediumStick (RL), seed by seed
 #   scripts/all_embodiments.sh robust    # xrlhf_robust on MediumStick: its reward stages (Table 1), then its
 #                                            # RL stages, on one core beside its ablation (scripts/ablation.py)
+#   scripts/all_embodiments.sh robust-rl # ... its reward and RL stages alone; `ablation`: the ablation alone
+#   scripts/all_embodiments.sh dense     # the gt_dense_sac row alone (MediumStick, RL), one core
 #
 # Resumable: rerun it and finished cells are skipped, killed RL runs resume from their checkpoints.
 # Every finished cell is committed on its own (results, stress metrics, submissions and the
@@ -89,20 +91,30 @@ case "${1:-}" in
         --rebuild "$MAIN/leaderboard" --commit
     done
     ;;
-  robust)
-    # One core: the reward stages (Table 1's row), then the RL stages; the other: the ablation's reward stages.
-    {
-      for seed in 0 1 2 3 4; do echo "$seed mediumstick xrlhf_robust"; done | xargs -P 1 -L 1 bash -c 'rewards_cell "$@"' _
-      "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods xrlhf_robust --holdout mediumstick --seeds 0-4 \
-        --config quick --jobs 1 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
-        --reuse-rewards "$MQME_GRID_ROOT" --rebuild "$MAIN/leaderboard" --commit
-    } &
-    "$PYTHON" "$WT_SCRIPTS/ablation.py" --root "$MAIN/leaderboard/ablation" --jobs 1 --commit \
-      --variants no-restyle,random-shapes,consistency-0.1,temporal-0.5,grey
+  robust|robust-rl|ablation)
+    # robust-rl (one core): the reward stages (Table 1's row), then the RL stages; ablation (the other core):
+    # the ablation's reward stages; robust: both at once.
+    if [ "$1" != ablation ]; then
+      {
+        for seed in 0 1 2 3 4; do echo "$seed mediumstick xrlhf_robust"; done | xargs -P 1 -L 1 bash -c 'rewards_cell "$@"' _
+        "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods xrlhf_robust --holdout mediumstick --seeds 0-4 \
+          --config quick --jobs 1 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
+          --reuse-rewards "$MQME_GRID_ROOT" --rebuild "$MAIN/leaderboard" --commit
+      } &
+    fi
+    if [ "$1" != robust-rl ]; then
+      "$PYTHON" "$WT_SCRIPTS/ablation.py" --root "$MAIN/leaderboard/ablation" --jobs 1 --commit \
+        --variants no-restyle,random-shapes,consistency-0.1,temporal-0.5,grey
+    fi
     wait
     ;;
+  dense)  # the gt_dense_sac row alone (MediumStick, RL), one core
+    "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods gt_dense_sac --holdout mediumstick --seeds 0-4 \
+      --config quick --jobs 1 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
+      --rebuild "$MAIN/leaderboard" --commit
+    ;;
   *)
-    echo "usage: $0 rewards|labels|rl|extra|robust" >&2
+    echo "usage: $0 rewards|labels|rl|extra|robust|robust-rl|ablation|dense" >&2
     exit 2
     ;;
 esac
