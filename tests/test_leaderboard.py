@@ -211,9 +211,9 @@ def test_the_build_is_deterministic_and_normalises_against_its_own_reference_row
 
 
 def _table(readme: Path) -> dict[str, dict[str, str]]:
-    """The first table of a built README: method -> column header -> cell."""
+    """The first table of methods in a built README: method -> column header -> cell."""
     text = readme.read_text().splitlines()
-    start = next(i for i, line in enumerate(text) if line.startswith("| "))
+    start = next(i for i, line in enumerate(text) if line.startswith("| method |"))
     lines = [line for line in itertools.takewhile(lambda x: x.startswith("|"), text[start:]) if line.startswith("| ")]
     headers = [c.strip() for c in lines[0].strip("|").split("|")]
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in lines[1:]]

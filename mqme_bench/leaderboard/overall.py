@@ -5,7 +5,8 @@
 and ground-truth rows, IQM with a stratified bootstrap over embodiments, on the final score and
 on sample efficiency), and this module renders it: the table's cells (``cells``), the
 methods still missing runs (``so_far``), a reading in plain words of which orderings the
-intervals support (``reading``). Its two plots are ``plots.plot_overall``'s.
+intervals support (``reading``), and the paper's conclusions judged on each held-out embodiment
+(``mqme_bench.leaderboard.claims``). Its two plots are ``plots.plot_overall``'s.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 
 from mqme_bench.envs.embodiments import EMBODIMENTS
 from mqme_bench.leaderboard import aggregate as agg
+from mqme_bench.leaderboard import claims as paper_claims
 from mqme_bench.leaderboard.submission import SEEDS
 
 if TYPE_CHECKING:
@@ -30,11 +32,13 @@ PLOTS: Final = ("improvement", "profile")
 
 @dataclass(frozen=True)
 class Overall:
-    """The aggregate of one config: every method's ``MethodAggregate`` (complete ones first, by IQM) and labels."""
+    """The aggregate of one config: every method's ``MethodAggregate`` (complete ones first, by IQM), labels, and
+    the paper's conclusions judged on each held-out embodiment (``claims``)."""
 
     config: str
     methods: list[agg.MethodAggregate]
     labels: dict[str, str]
+    claims: list[paper_claims.Claim]
 
     @property
     def ranked(self) -> list[agg.MethodAggregate]:
@@ -71,7 +75,9 @@ def overall(rows: Sequence[Row], config: str) -> Overall | None:
     for row in sorted(mine, key=lambda r: r.embodiment):
         labels.setdefault(row.method, row.labels)
     references = run_scores([r for r in mine if r.complete and r.method in agg.REFERENCE_METHODS])
-    return Overall(config, agg.aggregate(run_scores(mine), HELD_OUT, SEED_RANGE, references), labels)
+    runs = run_scores(mine)
+    return Overall(config, agg.aggregate(runs, HELD_OUT, SEED_RANGE, references), labels,
+                   paper_claims.check(runs, HELD_OUT, SEED_RANGE, references))  # fmt: skip
 
 
 def _interval(summary: agg.Summary | None) -> str:

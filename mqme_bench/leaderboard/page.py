@@ -19,7 +19,16 @@ from mqme_bench.leaderboard import overall
 from mqme_bench.leaderboard.plots import plot_kinds
 from mqme_bench.leaderboard.rows import Group
 from mqme_bench.leaderboard.submission import SEEDS
-from mqme_bench.leaderboard.tables import OVERALL, REFERENCES, TEXT_COLUMNS, reference_cells, so_far, table_cells
+from mqme_bench.leaderboard.tables import (
+    CLAIMS,
+    OVERALL,
+    REFERENCES,
+    TEXT_COLUMNS,
+    claim_cells,
+    reference_cells,
+    so_far,
+    table_cells,
+)
 
 PAGE_DROPS: Final = ("held-out", "config")
 """Columns the page leaves out of a group's table (its heading names them), to give the commands room."""
@@ -106,6 +115,18 @@ def _overall_html(ov: overall.Overall, plots: dict[str, bytes]) -> list[str]:
         parts.append("<p><b>Runs so far</b> (not ranked until all 20 are in):</p><ul>")
         parts += [f"<li><code>{esc(method)}</code>: {esc(line)}</li>" for method, line in missing]
         parts.append("</ul>")
+    return parts + _claims_html(ov)
+
+
+def _claims_html(ov: overall.Overall) -> list[str]:
+    esc = html.escape
+    cells = claim_cells(ov.claims)
+    parts = [f"<h3>The paper's conclusions on every held-out embodiment, <code>{esc(ov.config)}</code> config</h3>",
+             f"<p>{esc(CLAIMS).replace('`', '')}</p>", f'<table id="{esc(ov.key)}__claims"><thead><tr>']  # fmt: skip
+    parts += [f"<th>{esc(h)}</th>" for h in cells[0]]
+    parts.append("</tr></thead><tbody>")
+    parts += ["<tr>" + "".join(f"<td>{esc(v)}</td>" for v in c.values()) + "</tr>" for c in cells]
+    parts.append("</tbody></table>")
     return parts
 
 

@@ -181,6 +181,36 @@ OVERALL: Final = (
 )
 
 
+CLAIMS: Final = (
+    "The paper concludes from held-out MediumStick alone; each conclusion below is a rule on this leaderboard's "
+    "numbers (normalised final scores and Kendall's tau, means over the 5 seeds), judged on every held-out "
+    "embodiment once the rows it compares are complete. P(a > b) is the probability of improvement over the "
+    "seeds: the seeds support an order a > b when it is at least 0.75 (`claims.SUPPORTED`). "
+    "The rules: `mqme_bench/leaderboard/claims.py`."
+)
+
+
+def claim_cells(claims: Sequence[overall.paper_claims.Claim]) -> list[dict[str, str]]:
+    """One row per claim: its statement, then its verdict and numbers per held-out embodiment (README and page)."""
+    return [
+        {"the paper's conclusion": c.statement,
+         **{f"held-out {e}": f"{v.label}: {v.text}" for e, v in c.verdicts.items()}}
+        for c in claims
+    ]  # fmt: skip
+
+
+def _claims_markdown(ov: overall.Overall) -> list[str]:
+    cells = claim_cells(ov.claims)
+    headers = list(cells[0])
+    lines = [f"### The paper's conclusions on every held-out embodiment, {markdown_code(ov.config)} config", "",
+             CLAIMS, "", "| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]  # fmt: skip
+    lines += ["| " + " | ".join(c[h] for h in headers) + " |" for c in cells]
+    lines += ["", "In one line each:", ""]
+    lines += [f"- {c.statement}: {c.summary()}." for c in ov.claims]
+    lines.append("")
+    return lines
+
+
 def _overall_markdown(ov: overall.Overall) -> list[str]:
     lines = [f"## All held-out embodiments, {markdown_code(ov.config)} config", "", OVERALL, ""]
     if ov.ranked:
@@ -197,7 +227,7 @@ def _overall_markdown(ov: overall.Overall) -> list[str]:
         lines += ["**Runs so far** (not ranked until all 20 are in):", ""]
         lines += [f"- {markdown_code(method)}: {markdown_text(line)}" for method, line in missing]
         lines.append("")
-    return lines
+    return lines + _claims_markdown(ov)
 
 
 def readme(groups: Sequence[Group], overalls: Sequence[overall.Overall]) -> str:

@@ -1,0 +1,194 @@
+"""The paper's conclusions, drawn from held-out MediumStick alone, checked on every held-out embodiment.
+
+The MQME paper holds out one embodiment (MediumStick) and concludes five things from it. Each
+``Claim`` here is one of them, put as a rule on the leaderboard's own numbers (each run's final
+``eval_score`` normalised against its embodiment's random and ground-truth rows, 0 and 100, the
+mean over seeds; the reward's Kendall's tau on the held-out test demos, the mean over seeds),
+and judged on each held-out embodiment separately (``Verdict``):
+
+* ``xirl_best``: XIRL on the expert demos trains the best policy of the paper's seven rewards;
+* ``xirl_above_gt``: ... and a better one than SAC on the ground-truth reward (normalised > 100);
+* ``xrlhf_best_mqme``: X-RLHF trains the best policy of the six rewards learned from the MQME demos;
+* ``xirl_mixed_collapses``: XIRL on the MQME demos collapses: its policy stays within ``COLLAPSE``
+  of the random policy;
+* ``tau_not_rl``: a reward's tau does not predict its policy's score: over the seven rewards, the
+  rank correlation (Kendall's tau-b) between their taus and their normalised scores is below
+  ``PREDICTS``.
+
+A verdict needs every row it compares complete (all seeds in) and the embodiment's reference
+rows; until then it is undecided (``holds`` None) and says what is missing. Beside each
+verdict: the numbers it rests on, and for an ordering the probability of improvement over the
+seeds (``stats.probability_of_improvement``): the seeds support ``a > b`` when P(a > b) is at
+least ``SUPPORTED``; for the rank correlation, its p-value over the seven rewards.
+
+    check(runs, embodiments, seeds, reference_runs)   # the Claims, from the runs of one config (``overall``)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+from scipy import stats as scipy_stats
+
+from mqme_bench.leaderboard import aggregate as agg
+from mqme_bench.leaderboard import stats
+
+PAPER_METHODS: Final = ("xirl", "xirl_mixed", "goal_classifier", "xrlhf", "xprefs", "xtriplets", "xirl_buckets")
+"""The paper's seven rewards, by the names their results carry."""
+MQME_METHODS: Final = tuple(m for m in PAPER_METHODS if m != "xirl")
+"""The paper's rewards learned from the mixed-quality demos (XIRL alone learns from the expert demos)."""
+COLLAPSE: Final = 10.0
+"""A policy within this many normalised points of the random policy (0) has collapsed."""
+PREDICTS: Final = 0.5
+"""A rank correlation between the rewards' taus and their policies' scores at or above this: tau predicts RL."""
+SUPPORTED: Final = 0.75
+"""An ordering ``a > b`` the seeds support: P(a > b) at least this (a 5 x 5 seed comparison moves in steps of 0.04)."""
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """One claim on one held-out embodiment: ``holds`` (None: not decided yet) and the numbers, in words."""
+
+    holds: bool | None
+    text: str
+
+    @property
+    def label(self) -> str:
+        return {True: "holds", False: "does not hold", None: "not yet"}[self.holds]
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One of the paper's conclusions and its verdict on each held-out embodiment (``HELD_OUT`` order)."""
+
+    name: str
+    statement: str
+    verdicts: dict[str, Verdict]
+
+    def summary(self) -> str:
+        """Where it holds, where not, and where it is undecided, in one line."""
+        parts = []
+        for label, words in (("holds", "holds on"), ("does not hold", "does not hold on"),
+                             ("not yet", "not yet decided on")):  # fmt: skip
+            where = [e for e, v in self.verdicts.items() if v.label == label]
+            if where:
+                parts.append(f"{words} {', '.join(where)}")
+        return "; ".join(parts)
+
+
+STATEMENTS: Final = {
+    "xirl_best": "XIRL on the expert demos trains the best policy of the paper's seven rewards",
+    "xirl_above_gt": "XIRL's policy beats SAC on the ground-truth reward (normalised > 100)",
+    "xrlhf_best_mqme": "X-RLHF trains the best policy of the six rewards learned from the MQME demos",
+    "xirl_mixed_collapses": f"XIRL on the MQME demos collapses (normalised < {COLLAPSE:g})",
+    "tau_not_rl": f"A reward's Kendall's tau does not predict its policy's score (rank correlation < {PREDICTS:g})",
+}
+"""Each claim's statement, by name, in the order the leaderboard lists them."""
+
+
+@dataclass(frozen=True)
+class _Embodiment:
+    """One held-out embodiment's complete rows: normalised finals per seed, mean tau, by method."""
+
+    finals: dict[str, np.ndarray]
+    taus: dict[str, float]
+    has_references: bool
+
+    def missing(self, methods: Iterable[str]) -> list[str]:
+        return [m for m in methods if m not in self.finals]
+
+    def mean(self, method: str) -> float:
+        return float(self.finals[method].mean())
+
+    def order(self, a: str, b: str) -> str:
+        """``a``'s and ``b``'s scores, P(a > b) and whether the seeds support the order, in words."""
+        p = stats.probability_of_improvement(self.finals[a], self.finals[b])
+        support = "supported" if p >= SUPPORTED else "not supported by the seeds"
+        return f"{a} {self.mean(a):.1f} vs {b} {self.mean(b):.1f}, P({a} > {b}) = {p:.2f}, {support}"
+
+
+def _undecided(emb: _Embodiment, methods: Sequence[str]) -> Verdict | None:
+    if not emb.has_references:
+        return Verdict(None, "no complete random and gt_sac rows")
+    missing = emb.missing(methods)
+    if missing:
+        return Verdict(None, f"rows complete: {len(methods) - len(missing)} of {len(methods)}")
+    return None
+
+
+def _best(emb: _Embodiment, method: str, among: Sequence[str]) -> Verdict:
+    undecided = _undecided(emb, among)
+    if undecided is not None:
+        return undecided
+    others = sorted((m for m in among if m != method), key=lambda m: (-emb.mean(m), m))
+    rival = others[0]
+    holds = emb.mean(method) > emb.mean(rival)
+    return Verdict(holds, emb.order(method, rival) if holds else emb.order(rival, method))
+
+
+def _above_gt(emb: _Embodiment) -> Verdict:
+    undecided = _undecided(emb, ("xirl", "gt_sac"))
+    if undecided is not None:
+        return undecided
+    return Verdict(emb.mean("xirl") > 100.0, emb.order("xirl", "gt_sac"))
+
+
+def _collapses(emb: _Embodiment) -> Verdict:
+    undecided = _undecided(emb, ("xirl_mixed",))
+    if undecided is not None:
+        return undecided
+    score = emb.mean("xirl_mixed")
+    return Verdict(score < COLLAPSE, f"xirl_mixed {score:.1f}")
+
+
+def _tau_not_rl(emb: _Embodiment) -> Verdict:
+    undecided = _undecided(emb, PAPER_METHODS)
+    if undecided is not None:
+        return undecided
+    if any(m not in emb.taus for m in PAPER_METHODS):
+        return Verdict(None, "a reward without Kendall's tau")
+    taus = [emb.taus[m] for m in PAPER_METHODS]
+    scores = [emb.mean(m) for m in PAPER_METHODS]
+    result = scipy_stats.kendalltau(taus, scores)
+    r, p = float(result.statistic), float(result.pvalue)
+    top_tau = max(PAPER_METHODS, key=lambda m: (emb.taus[m], m))
+    top_rl = max(PAPER_METHODS, key=lambda m: (emb.mean(m), m))
+    return Verdict(r < PREDICTS, f"rank correlation {r:.2f} (p = {p:.2f}); best tau {top_tau}, best policy {top_rl}")
+
+
+def check(
+    runs: Iterable[agg.RunScore],
+    embodiments: Sequence[str],
+    seeds: Sequence[int],
+    reference_runs: Iterable[agg.RunScore] | None = None,
+) -> list[Claim]:
+    """Every claim of ``STATEMENTS`` judged on each of ``embodiments`` from ``runs`` (``aggregate.RunScore``).
+
+    A (method, embodiment) counts once it has a run for every one of ``seeds``; the references
+    (0 and 100) come from ``reference_runs`` (default: the ``random`` and ``gt_sac`` runs of ``runs``).
+    """
+    runs = list(runs)
+    refs = agg.references(runs if reference_runs is None else reference_runs, embodiments)
+    per: dict[str, _Embodiment] = {}
+    for emb in embodiments:
+        finals, taus = {}, {}
+        for method in sorted({r.method for r in runs if r.embodiment == emb}):
+            mine = {r.seed: r for r in runs if r.method == method and r.embodiment == emb}
+            if emb not in refs or any(s not in mine for s in seeds):
+                continue
+            finals[method] = np.array([refs[emb].normalise(mine[s].final, "final") for s in seeds])
+            values = [tau for s in seeds if (tau := mine[s].tau) is not None]
+            if values:
+                taus[method] = float(np.mean(values))
+        per[emb] = _Embodiment(finals, taus, emb in refs)
+    judges = {
+        "xirl_best": lambda e: _best(e, "xirl", PAPER_METHODS),
+        "xirl_above_gt": _above_gt,
+        "xrlhf_best_mqme": lambda e: _best(e, "xrlhf", MQME_METHODS),
+        "xirl_mixed_collapses": _collapses,
+        "tau_not_rl": _tau_not_rl,
+    }
+    return [Claim(name, STATEMENTS[name], {e: judge(per[e]) for e in embodiments}) for name, judge in judges.items()]

@@ -1,0 +1,105 @@
+"""The paper's MediumStick conclusions, judged on each held-out embodiment from the leaderboard's own runs."""
+
+from __future__ import annotations
+
+import pytest
+
+from mqme_bench.leaderboard import claims, overall, tables
+from mqme_bench.leaderboard.aggregate import RunScore
+
+SEEDS = (0, 1, 2, 3, 4)
+# Normalised scores (random 0.0, ground truth 0.5 on every embodiment, so a final of 0.5 x / 100 is x):
+# xirl 120 > xrlhf 110 > xprefs 100 > ... > xirl_mixed 5, with taus in the same order but xirl's.
+PAPER_SCORES = {"xirl": 120, "xrlhf": 110, "xprefs": 100, "xtriplets": 90, "xirl_buckets": 60,
+                "goal_classifier": 50, "xirl_mixed": 5}  # fmt: skip
+TAUS = {"xirl": 0.80, "xrlhf": 0.91, "xprefs": 0.90, "xtriplets": 0.88, "xirl_buckets": 0.84,
+        "goal_classifier": 0.75, "xirl_mixed": 0.60}  # fmt: skip
+
+
+def runs(embodiment: str, scores: dict[str, float], taus: dict[str, float] | None = None,
+         references: bool = True, seeds=SEEDS) -> list[RunScore]:  # fmt: skip
+    """Every seed of each method at its normalised score (the same on every seed), plus the reference rows."""
+    out = []
+    if references:
+        out += [RunScore("random", embodiment, s, 0.0, 0.0) for s in SEEDS]
+        out += [RunScore("gt_sac", embodiment, s, 0.5, 0.25) for s in SEEDS]
+    for method, score in scores.items():
+        tau = None if taus is None else taus[method]
+        out += [RunScore(method, embodiment, s, 0.5 * score / 100, 0.1, tau) for s in seeds]
+    return out
+
+
+def judged(all_runs: list[RunScore], embodiments=("mediumstick",)) -> dict[str, claims.Claim]:
+    return {c.name: c for c in claims.check(all_runs, embodiments, SEEDS)}
+
+
+def test_each_conclusion_is_judged_by_its_rule_with_the_numbers_it_rests_on():
+    got = judged(runs("mediumstick", PAPER_SCORES, TAUS))
+    best = got["xirl_best"].verdicts["mediumstick"]
+    assert best.holds is True
+    assert best.text == "xirl 120.0 vs xrlhf 110.0, P(xirl > xrlhf) = 1.00, supported"
+    assert got["xirl_above_gt"].verdicts["mediumstick"].text.startswith("xirl 120.0 vs gt_sac 100.0")
+    assert got["xirl_above_gt"].verdicts["mediumstick"].holds is True
+    assert got["xrlhf_best_mqme"].verdicts["mediumstick"].holds is True
+    collapse = got["xirl_mixed_collapses"].verdicts["mediumstick"]
+    assert (collapse.holds, collapse.text) == (True, "xirl_mixed 5.0")
+    # the taus order the rewards as their policies but for xirl, below four it beats: 17 of 21 pairs agree
+    tau_rl = got["tau_not_rl"].verdicts["mediumstick"]
+    assert tau_rl.holds is False and tau_rl.text.startswith(f"rank correlation {(17 - 4) / 21:.2f} (p = ")
+    assert tau_rl.text.endswith("best tau xrlhf, best policy xirl")
+
+
+def test_a_conclusion_that_fails_names_the_method_that_beats_it():
+    scores = {**PAPER_SCORES, "xprefs": 115, "xirl_mixed": 40}
+    got = judged(runs("gripper", scores, TAUS), embodiments=("gripper",))
+    mqme = got["xrlhf_best_mqme"].verdicts["gripper"]
+    assert mqme.holds is False
+    assert mqme.text == "xprefs 115.0 vs xrlhf 110.0, P(xprefs > xrlhf) = 1.00, supported"
+    assert got["xirl_mixed_collapses"].verdicts["gripper"].holds is False
+
+
+def test_an_order_the_seeds_do_not_support_says_so():
+    scattered = [RunScore("xirl", "mediumstick", s, f, 0.1) for s, f in zip(SEEDS, (0.3, 0.7, 0.55, 0.45, 0.6))]
+    got = judged(runs("mediumstick", {}) + scattered)
+    above = got["xirl_above_gt"].verdicts["mediumstick"]
+    # xirl's seeds: 60, 140, 110, 90, 120 (104 on average) against gt_sac's 100 on every seed: 3 of 5 above
+    assert above.holds is True and above.text == "xirl 104.0 vs gt_sac 100.0, P(xirl > gt_sac) = 0.60, " \
+        "not supported by the seeds"  # fmt: skip
+
+
+def test_a_verdict_waits_for_every_row_it_compares_and_for_the_reference_rows():
+    partial = {m: s for m, s in PAPER_SCORES.items() if m != "xtriplets"}
+    four_seeds = runs("gripper", {"xtriplets": 90}, seeds=SEEDS[:4], references=False)
+    got = judged(runs("gripper", partial, TAUS) + four_seeds + runs("longstick", PAPER_SCORES, references=False),
+                 embodiments=("gripper", "longstick"))  # fmt: skip
+    best = got["xirl_best"]
+    assert best.verdicts["gripper"] == claims.Verdict(None, "rows complete: 6 of 7")
+    assert best.verdicts["longstick"] == claims.Verdict(None, "no complete random and gt_sac rows")
+    assert got["xirl_mixed_collapses"].verdicts["gripper"].holds is True  # its one row is in
+    assert best.summary() == "not yet decided on gripper, longstick"
+
+
+def test_tau_against_rl_needs_every_reward_scored():
+    got = judged(runs("mediumstick", PAPER_SCORES))  # no taus
+    assert got["tau_not_rl"].verdicts["mediumstick"] == claims.Verdict(None, "a reward without Kendall's tau")
+
+
+def test_the_summary_groups_the_embodiments_by_verdict():
+    clear = runs("mediumstick", PAPER_SCORES, TAUS)
+    beaten = runs("gripper", {**PAPER_SCORES, "xprefs": 130}, TAUS)
+    got = judged(clear + beaten, embodiments=("gripper", "shortstick", "mediumstick"))
+    assert got["xirl_best"].summary() == "holds on mediumstick; does not hold on gripper; not yet decided on shortstick"
+
+
+@pytest.mark.parametrize("verdict,label", [(True, "holds"), (False, "does not hold"), (None, "not yet")])
+def test_labels(verdict, label):
+    assert claims.Verdict(verdict, "").label == label
+
+
+def test_the_leaderboard_lists_every_claim_per_held_out_embodiment():
+    all_runs = [r for e in overall.HELD_OUT for r in runs(e, PAPER_SCORES, TAUS)]
+    got = claims.check(all_runs, overall.HELD_OUT, SEEDS)
+    cells = tables.claim_cells(got)
+    assert [c["the paper's conclusion"] for c in cells] == list(claims.STATEMENTS.values())
+    assert list(cells[0])[1:] == [f"held-out {e}" for e in overall.HELD_OUT]
+    assert all(c[f"held-out {e}"].startswith(("holds: ", "does not hold: ")) for c in cells for e in overall.HELD_OUT)
