@@ -35,6 +35,8 @@ def judged(all_runs: list[RunScore], embodiments=("mediumstick",)) -> dict[str, 
 
 def test_each_conclusion_is_judged_by_its_rule_with_the_numbers_it_rests_on():
     got = judged(runs("mediumstick", PAPER_SCORES, TAUS))
+    best_tau = got["xrlhf_best_tau"].verdicts["mediumstick"]
+    assert best_tau == claims.Verdict(True, "xrlhf 0.910 vs xprefs 0.900, P(xrlhf > xprefs) = 1.00, supported")
     best = got["xirl_best"].verdicts["mediumstick"]
     assert best.holds is True
     assert best.text == "xirl 120.0 vs xrlhf 110.0, P(xirl > xrlhf) = 1.00, supported"
@@ -51,7 +53,8 @@ def test_each_conclusion_is_judged_by_its_rule_with_the_numbers_it_rests_on():
 
 def test_a_conclusion_that_fails_names_the_method_that_beats_it():
     scores = {**PAPER_SCORES, "xprefs": 115, "xirl_mixed": 40}
-    got = judged(runs("gripper", scores, TAUS), embodiments=("gripper",))
+    got = judged(runs("gripper", scores, {**TAUS, "xirl": 0.95}), embodiments=("gripper",))
+    assert got["xrlhf_best_tau"].verdicts["gripper"].text.startswith("xirl 0.950 vs xrlhf 0.910")
     mqme = got["xrlhf_best_mqme"].verdicts["gripper"]
     assert mqme.holds is False
     assert mqme.text == "xprefs 115.0 vs xrlhf 110.0, P(xprefs > xrlhf) = 1.00, supported"

@@ -1,11 +1,13 @@
 """The paper's conclusions, drawn from held-out MediumStick alone, checked on every held-out embodiment.
 
-The MQME paper holds out one embodiment (MediumStick) and concludes five things from it. Each
+The MQME paper holds out one embodiment (MediumStick) and concludes six things from it. Each
 ``Claim`` here is one of them, put as a rule on the leaderboard's own numbers (each run's final
 ``eval_score`` normalised against its embodiment's random and ground-truth rows, 0 and 100, the
 mean over seeds; the reward's Kendall's tau on the held-out test demos, the mean over seeds),
 and judged on each held-out embodiment separately (``Verdict``):
 
+* ``xrlhf_best_tau``: X-RLHF's reward has the best Kendall's tau of the paper's seven, above even
+  XIRL's on the expert demos;
 * ``xirl_best``: XIRL on the expert demos trains the best policy of the paper's seven rewards;
 * ``xirl_above_gt``: ... and a better one than SAC on the ground-truth reward (normalised > 100);
 * ``xrlhf_best_mqme``: X-RLHF trains the best policy of the six rewards learned from the MQME demos;
@@ -80,6 +82,7 @@ class Claim:
 
 
 STATEMENTS: Final = {
+    "xrlhf_best_tau": "X-RLHF's reward has the best Kendall's tau of the paper's seven, above XIRL's on expert demos",
     "xirl_best": "XIRL on the expert demos trains the best policy of the paper's seven rewards",
     "xirl_above_gt": "XIRL's policy beats SAC on the ground-truth reward (normalised > 100)",
     "xrlhf_best_mqme": "X-RLHF trains the best policy of the six rewards learned from the MQME demos",
@@ -91,10 +94,10 @@ STATEMENTS: Final = {
 
 @dataclass(frozen=True)
 class _Embodiment:
-    """One held-out embodiment's complete rows: normalised finals per seed, mean tau, by method."""
+    """One held-out embodiment's complete rows, by method: normalised final scores and taus, per seed."""
 
     finals: dict[str, np.ndarray]
-    taus: dict[str, float]
+    taus: dict[str, np.ndarray]
     has_references: bool
 
     def missing(self, methods: Iterable[str]) -> list[str]:
@@ -103,11 +106,16 @@ class _Embodiment:
     def mean(self, method: str) -> float:
         return float(self.finals[method].mean())
 
-    def order(self, a: str, b: str) -> str:
-        """``a``'s and ``b``'s scores, P(a > b) and whether the seeds support the order, in words."""
-        p = stats.probability_of_improvement(self.finals[a], self.finals[b])
+    def tau(self, method: str) -> float:
+        return float(self.taus[method].mean())
+
+    def order(self, a: str, b: str, by_tau: bool = False) -> str:
+        """``a``'s and ``b``'s scores (or taus), P(a > b) over the seeds and whether they support it, in words."""
+        x, y = (self.taus[a], self.taus[b]) if by_tau else (self.finals[a], self.finals[b])
+        p = stats.probability_of_improvement(x, y)
         support = "supported" if p >= SUPPORTED else "not supported by the seeds"
-        return f"{a} {self.mean(a):.1f} vs {b} {self.mean(b):.1f}, P({a} > {b}) = {p:.2f}, {support}"
+        numbers = f"{x.mean():.3f} vs {b} {y.mean():.3f}" if by_tau else f"{x.mean():.1f} vs {b} {y.mean():.1f}"
+        return f"{a} {numbers}, P({a} > {b}) = {p:.2f}, {support}"
 
 
 def _undecided(emb: _Embodiment, methods: Sequence[str]) -> Verdict | None:
@@ -129,6 +137,21 @@ def _best(emb: _Embodiment, method: str, among: Sequence[str]) -> Verdict:
     return Verdict(holds, emb.order(method, rival) if holds else emb.order(rival, method))
 
 
+def _best_tau(emb: _Embodiment) -> Verdict:
+    undecided = _undecided(emb, PAPER_METHODS) or _untaued(emb)
+    if undecided is not None:
+        return undecided
+    rival = sorted((m for m in PAPER_METHODS if m != "xrlhf"), key=lambda m: (-emb.tau(m), m))[0]
+    holds = emb.tau("xrlhf") > emb.tau(rival)
+    return Verdict(holds, emb.order("xrlhf", rival, by_tau=True) if holds else emb.order(rival, "xrlhf", by_tau=True))
+
+
+def _untaued(emb: _Embodiment) -> Verdict | None:
+    if any(m not in emb.taus for m in PAPER_METHODS):
+        return Verdict(None, "a reward without Kendall's tau")
+    return None
+
+
 def _above_gt(emb: _Embodiment) -> Verdict:
     undecided = _undecided(emb, ("xirl", "gt_sac"))
     if undecided is not None:
@@ -145,16 +168,14 @@ def _collapses(emb: _Embodiment) -> Verdict:
 
 
 def _tau_not_rl(emb: _Embodiment) -> Verdict:
-    undecided = _undecided(emb, PAPER_METHODS)
+    undecided = _undecided(emb, PAPER_METHODS) or _untaued(emb)
     if undecided is not None:
         return undecided
-    if any(m not in emb.taus for m in PAPER_METHODS):
-        return Verdict(None, "a reward without Kendall's tau")
-    taus = [emb.taus[m] for m in PAPER_METHODS]
+    taus = [emb.tau(m) for m in PAPER_METHODS]
     scores = [emb.mean(m) for m in PAPER_METHODS]
     result = scipy_stats.kendalltau(taus, scores)
     r, p = float(result.statistic), float(result.pvalue)
-    top_tau = max(PAPER_METHODS, key=lambda m: (emb.taus[m], m))
+    top_tau = max(PAPER_METHODS, key=lambda m: (emb.tau(m), m))
     top_rl = max(PAPER_METHODS, key=lambda m: (emb.mean(m), m))
     return Verdict(r < PREDICTS, f"rank correlation {r:.2f} (p = {p:.2f}); best tau {top_tau}, best policy {top_rl}")
 
@@ -181,10 +202,11 @@ def check(
                 continue
             finals[method] = np.array([refs[emb].normalise(mine[s].final, "final") for s in seeds])
             values = [tau for s in seeds if (tau := mine[s].tau) is not None]
-            if values:
-                taus[method] = float(np.mean(values))
+            if len(values) == len(seeds):
+                taus[method] = np.array(values)
         per[emb] = _Embodiment(finals, taus, emb in refs)
     judges = {
+        "xrlhf_best_tau": _best_tau,
         "xirl_best": lambda e: _best(e, "xirl", PAPER_METHODS),
         "xirl_above_gt": _above_gt,
         "xrlhf_best_mqme": lambda e: _best(e, "xrlhf", MQME_METHODS),
