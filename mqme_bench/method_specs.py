@@ -43,6 +43,11 @@ METHODS: Final[dict[str, MethodSpec]] = {
     "xirl_buckets": MethodSpec("xirl_buckets.py"),
     "gt_dense_sac": MethodSpec("gt_dense_sac.py", reward="ground_truth"),
     "xrlhf_1k": MethodSpec("xrlhf.py", ("--n-pairs", "1000", "--exp-name", "xrlhf_1k")),  # a fifth of the labels
+    "xrlhf_robust": MethodSpec("xrlhf_robust.py"),  # beyond the paper (docs/methods.md)
+    # xrlhf_robust's strongest ablation (scripts/ablation.py): no appearance randomisation
+    "xrlhf_robust_no_restyle": MethodSpec(
+        "xrlhf_robust.py", ("--restyle", "0", "--exp-name", "xrlhf_robust_no_restyle")
+    ),
     # Null rows (algorithms/null_rewards.py, algorithms/pixel_distance.py): rewards without learning
     "pixel_distance": MethodSpec("pixel_distance.py"),
     "nearest_goal": MethodSpec("null_rewards.py", ("--kind", "nearest_goal")),

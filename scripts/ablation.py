@@ -6,7 +6,9 @@ and on the stress sets (``stress.json``: recoloured, near-miss, the training emb
 demos; ``scripts/stress_metrics.py``). Cells are written to
 ``<root>/<variant>/mediumstick/quick/seed<k>/`` and committed one by one with ``--commit``.
 The ``defaults`` variant is the reward-quality grid's own cell
-(``leaderboard/results/xrlhf_robust/mediumstick/quick/``), not rerun.
+(``leaderboard/results/xrlhf_robust/mediumstick/quick/``), not rerun. The final file and the
+strongest ablation (``no-restyle``: the best clean tau) also have RL rows on the leaderboard
+(``RL_ROWS``), whose normalised scores the table shows beside the taus.
 
     python scripts/ablation.py --jobs 2 --commit
     python scripts/ablation.py --table        # the Markdown table (docs/methods.md) from the cells there are
@@ -15,6 +17,7 @@ The ``defaults`` variant is the reward-quality grid's own cell
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import subprocess
@@ -44,6 +47,8 @@ VARIANTS: Final[dict[str, tuple[str, ...]]] = {  # variant -> the flags that dif
     "grey": ("--grey",),
 }
 """Each ingredient on or off, one at a time (``--scale`` changes no tau: it is an RL-only choice)."""
+RL_ROWS: Final = {"defaults": METHOD, "no-restyle": "xrlhf_robust_no_restyle"}
+"""The variants with an RL row on the leaderboard (``mqme_bench.method_specs.METHODS``), by its name there."""
 GRID: Final = ROOT / "leaderboard" / "results"
 COLUMNS: Final = ("clean", "recoloured_test", "nearmiss_test")
 
@@ -98,20 +103,39 @@ def scores(root: Path, variant: str) -> dict[str, list[float]]:
     return out
 
 
+def rl_scores(scores_csv: Path, method: str) -> tuple[list[float], list[float]]:
+    """The normalised final scores and sample efficiencies of ``method``'s held-out MediumStick runs (quick config)."""
+    if not scores_csv.is_file():
+        return [], []
+    with scores_csv.open(newline="") as f:
+        mine = (method, HELD_OUT, "quick")
+        rows = [r for r in csv.DictReader(f) if (r["method"], r["embodiment"], r["config"]) == mine]
+    rows = [r for r in rows if r["normalised_final"]]
+    return [float(r["normalised_final"]) for r in rows], [float(r["normalised_efficiency"]) for r in rows]
+
+
 def table(root: Path) -> str:
-    """Markdown: one row per variant, mean ± sd of each tau column and the seeds counted."""
-    lines = ["| variant | flags | clean tau | recoloured tau | near-miss tau | seeds |", "|---|---|---|---|---|---|"]
+    """Markdown: one row per variant, mean ± sd of each tau column and the seeds counted; for the variants with an
+    RL row (``RL_ROWS``), its normalised final score and sample efficiency (``scores.csv`` beside ``root``)."""
+    lines = ["| variant | flags | clean tau | recoloured tau | near-miss tau | seeds | RL final (normalised) "
+             "| RL sample efficiency | RL seeds |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+
+    def fmt(xs: list[float], digits: int = 3) -> str:
+        if not xs:
+            return "–"
+        return f"{np.mean(xs):.{digits}f} ± {np.std(xs, ddof=1):.{digits}f}" if len(xs) > 1 else f"{xs[0]:.{digits}f}"
+
     for variant, flags in VARIANTS.items():
         values = scores(root, variant)
         n = len(values["clean"])
         if n == 0:
             continue
-
-        def fmt(xs: list[float]) -> str:
-            return f"{np.mean(xs):.3f} ± {np.std(xs, ddof=1):.3f}" if len(xs) > 1 else f"{xs[0]:.3f}"
-
+        final, efficiency = rl_scores(root.parent / "scores.csv", RL_ROWS[variant]) if variant in RL_ROWS else ([], [])
         shown = " ".join(flags) or "(the file's defaults)"
-        lines.append(f"| {variant} | `{shown}` | " + " | ".join(fmt(values[c]) for c in COLUMNS) + f" | {n} |")
+        taus = " | ".join(fmt(values[c]) for c in COLUMNS)
+        lines.append(
+            f"| {variant} | `{shown}` | {taus} | {n} | {fmt(final, 1)} | {fmt(efficiency, 1)} | {len(final)} |"
+        )
     return "\n".join(lines)
 
 

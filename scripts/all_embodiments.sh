@@ -4,7 +4,8 @@
 #   scripts/all_embodiments.sh rewards   # the reward stage + stress metrics of every (method, embodiment, seed)
 #   scripts/all_embodiments.sh rl        # the RL stage, seed 0 of every (method, embodiment), then seed 1, ...
 #   scripts/all_embodiments.sh labels    # the label-budget and teacher studies (reward stages)
-#   scripts/all_embodiments.sh extra     # the gt_dense_sac and xrlhf_1k rows on MediumStick (RL), seed by seed
+#   scripts/all_embodiments.sh extra     # the gt_dense_sac, xrlhf_1k and xrlhf_robust_no_restyle rows on MediumStick
+#                                            # (RL), seed by seed
 #   scripts/all_embodiments.sh robust    # xrlhf_robust on MediumStick: its reward stages (Table 1), then its
 #                                            # RL stages, on one core beside its ablation (scripts/ablation.py)
 #   scripts/all_embodiments.sh robust-rl # ... its reward and RL stages alone; `ablation`: the ablation alone
@@ -86,7 +87,8 @@ case "${1:-}" in
     ;;
   extra)
     for seed in 0 1 2 3 4; do
-      "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods gt_dense_sac,xrlhf_1k --holdout mediumstick \
+      "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods gt_dense_sac,xrlhf_1k,xrlhf_robust_no_restyle \
+        --holdout mediumstick \
         --seeds "$seed" --config quick --jobs 2 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
         --rebuild "$MAIN/leaderboard" --commit
     done

@@ -1,0 +1,139 @@
+"""The targets ``algorithms/xrlhf_robust.py`` was built to meet, each beside what it measures, as Markdown.
+
+Held-out MediumStick, quick config, seeds 0-4, scored by the benchmark's own files:
+
+* the reward (``leaderboard/results/xrlhf_robust/mediumstick/quick/seed<k>/``): Kendall's tau
+  on the clean, recoloured and near-miss test demos (``reward.json``, ``stress.json``) and the
+  reward-learning wall time per seed;
+* the policy (``leaderboard/scores.csv``, built from the submissions): the normalised final
+  score, with a 95 % bootstrap interval of its mean over seeds (``stats.bootstrap_ci``), and
+  the normalised sample efficiency (the mean of a run's evaluation curve);
+* the aggregate: whether the method ranks first by IQM over all four held-out embodiments.
+
+A target whose seeds are not all in says "not yet". ``scripts/reward_table.py --readme README.md``
+writes the table between ``<!-- robust-targets:start -->`` and ``<!-- robust-targets:end -->``.
+
+    python scripts/robust_targets.py
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import statistics
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Final
+
+import numpy as np
+
+from mqme_bench.leaderboard import stats
+from mqme_bench.results import read_result
+from mqme_bench.run_key import RunKey
+
+ROOT: Final = Path(__file__).resolve().parent.parent
+METHOD: Final = "xrlhf_robust"
+HELD_OUT: Final = "mediumstick"
+CONFIG: Final = "quick"
+SEEDS: Final = range(5)
+RUNS_IN_AGGREGATE: Final = 20  # 4 held-out embodiments x 5 seeds
+
+
+def _reward_numbers(results: Path) -> dict[str, list[float]]:
+    """Each reward number over the seeds whose reward and stress metrics are both in."""
+    out: dict[str, list[float]] = defaultdict(list)
+    for seed in SEEDS:
+        cell = RunKey(METHOD, HELD_OUT, CONFIG, seed).results_dir(results)
+        if not ((cell / "reward.json").is_file() and (cell / "stress.json").is_file()):
+            continue
+        result = read_result(cell / "reward.json")
+        if result.status != "finished" or result.reward_metrics is None:
+            continue
+        stress = json.loads((cell / "stress.json").read_text())["metrics"]
+        out["clean"].append(result.reward_metrics.kendall_tau)
+        out["recoloured"].append(stress["recoloured_test"]["kendall_tau"])
+        out["near-miss"].append(stress["nearmiss_test"]["kendall_tau"])
+        out["minutes"].append((result.reward.learning_wall_time_s or float("nan")) / 60)
+    return out
+
+
+def _scores(scores_csv: Path) -> list[dict[str, str]]:
+    with scores_csv.open(newline="") as f:
+        return [row for row in csv.DictReader(f) if row["config"] == CONFIG]
+
+
+def _mean_sd(xs: list[float], digits: int = 3) -> str:
+    if len(xs) > 1:
+        return f"{statistics.mean(xs):.{digits}f} ± {statistics.stdev(xs):.{digits}f}"
+    return f"{xs[0]:.{digits}f}"
+
+
+def _verdict(values: list[float], met: bool) -> str:
+    if len(values) < len(SEEDS):
+        return f"not yet ({len(values)} of {len(SEEDS)} seeds)"
+    return "yes" if met else "no"
+
+
+def table(results: Path, scores_csv: Path) -> str:
+    """The Markdown table: one row per target, what was measured and whether it is met."""
+    reward = _reward_numbers(results)
+    rows = _scores(scores_csv)
+    mine = [r for r in rows if r["method"] == METHOD and r["embodiment"] == HELD_OUT and r["normalised_final"]]
+    final = [float(r["normalised_final"]) for r in mine]
+    efficiency = [float(r["normalised_efficiency"]) for r in mine]
+    lines = ["| target | measured | met |", "|---|---|---|"]
+
+    def tau_row(name: str, key: str, bound: float) -> None:
+        xs = reward[key]
+        measured = f"{_mean_sd(xs)} ({len(xs)} seeds)" if xs else "–"
+        lines.append(f"| {name} >= {bound} | {measured} | {_verdict(xs, bool(xs) and statistics.mean(xs) >= bound)} |")
+
+    tau_row("Kendall's tau on the clean test demos", "clean", 0.93)
+    tau_row("recoloured tau", "recoloured", 0.85)
+    tau_row("near-miss tau", "near-miss", 0.88)
+    minutes = reward["minutes"]
+    if minutes:
+        measured = (f"mean {statistics.mean(minutes):.1f} min, median {statistics.median(minutes):.1f} "
+                    f"({min(minutes):.1f} to {max(minutes):.1f}; {len(minutes)} seeds)")  # fmt: skip
+        met = _verdict(minutes, statistics.median(minutes) <= 5.0)
+    else:
+        measured, met = "–", "not yet"
+    lines.append(f"| reward learning <= 5 min per seed (median) | {measured} | {met} |")
+    if final:
+        lo, hi = stats.bootstrap_ci(np.array(final), stats.mean)
+        measured = f"{statistics.mean(final):.1f} [{lo:.1f}, {hi:.1f}] ({len(final)} seeds)"
+        met = _verdict(final, statistics.mean(final) >= 130 and lo > 100)
+    else:
+        measured, met = "–", "not yet"
+    lines.append(f"| RL: normalised final score >= 130, the 95 % interval's lower end above 100 | {measured} | {met} |")
+    measured = f"{_mean_sd(efficiency, 1)} ({len(efficiency)} seeds)" if efficiency else "–"
+    met = _verdict(efficiency, bool(efficiency) and statistics.mean(efficiency) >= 200)
+    lines.append(f"| RL: normalised sample efficiency >= 200 | {measured} | {met} |")
+    measured, met = _aggregate(rows)
+    lines.append(f"| ranks first by IQM over all four held-out embodiments | {measured} | {met} |")
+    return "\n".join(lines) + "\n"
+
+
+def _aggregate(rows: list[dict[str, str]]) -> tuple[str, str]:
+    """The measured and met cells of the aggregate: the method's rank by IQM among methods with every run in."""
+    runs: dict[str, list[float]] = defaultdict(list)
+    for r in rows:
+        if r["normalised_final"]:
+            runs[r["method"]].append(float(r["normalised_final"]))
+    have = len(runs.get(METHOD, []))
+    if have < RUNS_IN_AGGREGATE:
+        return f"{have} of {RUNS_IN_AGGREGATE} runs in", f"not yet ({have} of {RUNS_IN_AGGREGATE} runs)"
+    iqms = {m: stats.iqm(np.array(xs)) for m, xs in runs.items() if len(xs) == RUNS_IN_AGGREGATE}
+    order = sorted(iqms, key=lambda m: -iqms[m])
+    rank = order.index(METHOD) + 1
+    return f"rank {rank} of {len(order)}, IQM {iqms[METHOD]:.1f}", "yes" if rank == 1 else "no"
+
+
+def main() -> int:
+    print(table(ROOT / "leaderboard" / "results", ROOT / "leaderboard" / "scores.csv"), end="")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

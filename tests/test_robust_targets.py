@@ -1,0 +1,67 @@
+"""xrlhf_robust's targets: each judged only with all its seeds in, the RL ones from ``scores.csv``."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def targets():
+    spec = importlib.util.spec_from_file_location("robust_targets", ROOT / "scripts" / "robust_targets.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def write_scores(path: Path, runs: dict[tuple[str, str], list[tuple[float, float]]]) -> Path:
+    """A ``scores.csv`` with the columns the targets read: (method, embodiment) -> [(final, efficiency)] per seed."""
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, ["method", "config", "embodiment", "seed", "normalised_final",
+                                    "normalised_efficiency"])  # fmt: skip
+        writer.writeheader()
+        for (method, emb), seeds in runs.items():
+            for seed, (final, eff) in enumerate(seeds):
+                writer.writerow({"method": method, "config": "quick", "embodiment": emb, "seed": seed,
+                                 "normalised_final": final, "normalised_efficiency": eff})  # fmt: skip
+    return path
+
+
+def rows_of(text: str) -> dict[str, list[str]]:
+    lines = [line.strip("|").split(" | ") for line in text.splitlines()[2:]]
+    return {cells[0].strip(): [c.strip() for c in cells[1:]] for cells in lines}
+
+
+def test_rl_targets_wait_for_five_seeds_then_need_the_mean_and_the_interval(targets, tmp_path):
+    few = write_scores(tmp_path / "few.csv", {("xrlhf_robust", "mediumstick"): [(140.0, 210.0)] * 2})
+    got = rows_of(targets.table(tmp_path / "results", few))
+    rl = got["RL: normalised final score >= 130, the 95 % interval's lower end above 100"]
+    assert rl == ["140.0 [140.0, 140.0] (2 seeds)", "not yet (2 of 5 seeds)"]
+    assert got["Kendall's tau on the clean test demos >= 0.93"] == ["–", "not yet (0 of 5 seeds)"]
+
+    wide = [(300.0, 210.0), (40.0, 220.0), (60.0, 230.0), (150.0, 200.0), (110.0, 190.0)]  # mean 132, wide interval
+    scores = write_scores(tmp_path / "wide.csv", {("xrlhf_robust", "mediumstick"): wide})
+    got = rows_of(targets.table(tmp_path / "results", scores))
+    measured, met = got["RL: normalised final score >= 130, the 95 % interval's lower end above 100"]
+    assert measured.startswith("132.0 [") and met == "no"  # the mean is there, the interval's lower end is not
+    assert got["RL: normalised sample efficiency >= 200"] == ["210.0 ± 15.8 (5 seeds)", "yes"]
+
+
+def test_the_aggregate_ranks_only_methods_with_every_run(targets, tmp_path):
+    embodiments = ("gripper", "shortstick", "mediumstick", "longstick")
+    scores = {"xrlhf_robust": 120.0, "xirl": 110.0}
+    runs = {(m, e): [(score, 100.0)] * 5 for m, score in scores.items() for e in embodiments}
+    runs["better_but_partial", "gripper"] = [(500.0, 100.0)] * 5
+    got = rows_of(targets.table(tmp_path / "results", write_scores(tmp_path / "s.csv", runs)))
+    assert got["ranks first by IQM over all four held-out embodiments"] == ["rank 1 of 2, IQM 120.0", "yes"]
+    del runs["xrlhf_robust", "longstick"]
+    got = rows_of(targets.table(tmp_path / "results", write_scores(tmp_path / "s.csv", runs)))
+    aggregate = got["ranks first by IQM over all four held-out embodiments"]
+    assert aggregate == ["15 of 20 runs in", "not yet (15 of 20 runs)"]
