@@ -10,6 +10,7 @@
 #                                            # RL stages, on one core beside its ablation (scripts/ablation.py)
 #   scripts/all_embodiments.sh robust-rl # ... its reward and RL stages alone; `ablation`: the ablation alone
 #   scripts/all_embodiments.sh dense     # the gt_dense_sac row alone (MediumStick, RL), one core
+#   scripts/all_embodiments.sh row <m>   # method <m>'s MediumStick RL row alone, one core
 #
 # Resumable: rerun it and finished cells are skipped, killed RL runs resume from their checkpoints.
 # Every finished cell is committed on its own (results, stress metrics, submissions and the
@@ -110,13 +111,15 @@ case "${1:-}" in
     fi
     wait
     ;;
-  dense)  # the gt_dense_sac row alone (MediumStick, RL), one core
-    "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods gt_dense_sac --holdout mediumstick --seeds 0-4 \
+  dense|row)  # one MediumStick RL row alone, one core: gt_dense_sac, or the method named after `row`
+    method=gt_dense_sac
+    [ "$1" = dense ] || method=${2:?"usage: $0 row <method>"}
+    "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods "$method" --holdout mediumstick --seeds 0-4 \
       --config quick --jobs 1 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
       --rebuild "$MAIN/leaderboard" --commit
     ;;
   *)
-    echo "usage: $0 rewards|labels|rl|extra|robust|robust-rl|ablation|dense" >&2
+    echo "usage: $0 rewards|labels|rl|extra|robust|robust-rl|ablation|dense|row <method>" >&2
     exit 2
     ;;
 esac
