@@ -57,10 +57,13 @@ rewards_cell() {  # seed, held-out embodiment, method: the reward stage, its str
     --seed "$1" --commit
   flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables
 }
-readme_tables() {  # the README's reward tables follow each cell: a test holds them to the committed results
+readme_tables() {  # the README's reward tables and the label-study figures follow each cell: tests hold them to
+  # the committed results
   PYTHONPATH=$MAIN "$PYTHON" "$MAIN/scripts/reward_table.py" --readme "$MAIN/README.md" >/dev/null  # the checkout's code
+  PYTHONPATH=$MAIN "$PYTHON" "$MAIN/scripts/label_study.py" --plot >/dev/null
   git -C "$MAIN" commit -q --only -m "README, docs/methods.md: the reward tables with the grid's newest cells" \
-    -- README.md docs/methods.md >/dev/null 2>&1 || true
+    -- README.md docs/methods.md leaderboard/label-study/budget.png leaderboard/label-study/teacher.png \
+    >/dev/null 2>&1 || true
 }
 export -f rewards_cell readme_tables
 export PYTHON
@@ -85,6 +88,7 @@ case "${1:-}" in
   labels)
     "$PYTHON" "$WT_SCRIPTS/label_study.py" --root "$MAIN/leaderboard/label-study" --study budget --jobs 2 --commit
     "$PYTHON" "$WT_SCRIPTS/label_study.py" --root "$MAIN/leaderboard/label-study" --study teacher --jobs 2 --commit
+    flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables
     ;;
   extra)
     for seed in 0 1 2 3 4; do

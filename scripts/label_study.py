@@ -15,7 +15,10 @@ on the 400 held-out test demos, written to ``<root>/<study>/<method>/<setting>/s
   ``beta = 10`` on 86 %. The method file is ``algorithms/xrlhf.py`` unchanged; only its
   labeler is given the teacher (recorded in the result's labels).
 
-``--plot`` draws ``<root>/budget.png`` and ``<root>/teacher.png`` from the cells there are.
+``--plot`` draws ``<root>/budget.png`` and ``<root>/teacher.png`` from the cells there are;
+``table`` is their numbers as Markdown (``scripts/reward_table.py --readme README.md`` writes it
+between ``<!-- label-study:start -->`` and ``<!-- label-study:end -->``). A test holds both to the
+committed cells.
 
     python scripts/label_study.py --study budget --jobs 2 --commit
     python scripts/label_study.py --study teacher --jobs 2 --commit
@@ -141,8 +144,33 @@ def taus(root: Path, study: str, method: str, setting: str) -> list[float]:
     return out
 
 
-def plot(root: Path) -> list[Path]:
-    """The two figures (mean and each seed of Kendall's tau per setting), from the cells there are."""
+def settings() -> list[tuple[str, str, str]]:
+    """``(study, method, setting)`` of every row of the studies, in the order the table lists them."""
+    budget = [("budget", m, f"n{n}") for m in BUDGET_METHODS for n in BUDGETS]
+    return budget + [("teacher", "xrlhf", t) for t in TEACHERS]
+
+
+def table(root: Path) -> str:
+    """Markdown: Kendall's tau on held-out MediumStick's test demos per study setting, mean ± sd over the seeds in."""
+    lines = ["| study | method | setting | Kendall's tau | seeds |", "|---|---|---|---:|---:|"]
+    for study, method, setting in settings():
+        values = taus(root, study, method, setting)
+        if not values:
+            text = "–"
+        elif len(values) == 1:
+            text = f"{values[0]:.3f}"
+        else:
+            text = f"{np.mean(values):.3f} ± {np.std(values, ddof=1):.3f}"
+        shown = f"{int(setting[1:]):,} pairs" if study == "budget" else setting
+        lines.append(f"| {study} | {method} | {shown} | {text} | {len(values)} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(root: Path, out: Path | None = None) -> list[Path]:
+    """The two figures (mean and each seed of Kendall's tau per setting) from the cells under ``root``, drawn
+    into ``out`` (default ``root``) as ``budget.png`` and ``teacher.png``."""
+    out = root if out is None else out
+    out.mkdir(parents=True, exist_ok=True)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -150,22 +178,24 @@ def plot(root: Path) -> list[Path]:
 
     written = []
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
-    for method, marker in zip(BUDGET_METHODS, ("o", "s")):
+    for method, marker, colour in zip(BUDGET_METHODS, ("o", "s"), ("#0072B2", "#E69F00")):
         xs, means = [], []
         for n in BUDGETS:
             values = taus(root, "budget", method, f"n{n}")
-            ax.scatter([n] * len(values), values, s=12, alpha=0.4, marker=marker)
+            ax.scatter([n] * len(values), values, s=12, alpha=0.4, marker=marker, color=colour)
             if values:
                 xs.append(n)
                 means.append(float(np.mean(values)))
-        ax.plot(xs, means, marker=marker, label=method)
+        ax.plot(xs, means, marker=marker, color=colour, label=f"{method} (mean; seeds as dots)")
     ax.set(xscale="log", xlabel="preference pairs", ylabel="Kendall's tau (held-out MediumStick)",
            title="Label budget (quick config, 5 seeds)")  # fmt: skip
     ax.set_xticks(BUDGETS, [f"{n:,}" for n in BUDGETS])
+    ax.set_xlim(BUDGETS[0] / 1.3, BUDGETS[-1] * 1.3)
+    ax.minorticks_off()
     ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    written.append(root / "budget.png")
+    written.append(out / "budget.png")
     fig.savefig(written[-1], dpi=110, metadata={"Software": None})
     plt.close(fig)
 
@@ -173,15 +203,18 @@ def plot(root: Path) -> list[Path]:
     names = list(TEACHERS)
     for i, name in enumerate(names):
         values = taus(root, "teacher", "xrlhf", name)
-        ax.scatter([i] * len(values), values, s=14, alpha=0.5, color="C0")
+        ax.scatter([i] * len(values), values, s=14, alpha=0.5, color="#0072B2")
         if values:
             ax.errorbar(i, np.mean(values), yerr=np.std(values, ddof=1) if len(values) > 1 else 0, fmt="D",
-                        color="C3", capsize=3)  # fmt: skip
-    ax.set_xticks(range(len(names)), names, rotation=20)
-    ax.set(ylabel="Kendall's tau (held-out MediumStick)", title="X-RLHF under B-Pref's teachers (5,000 pairs)")
+                        color="#D55E00", capsize=3)  # fmt: skip
+    ax.set_xticks(range(len(names)), names, rotation=20, ha="right")
+    ax.set_xlim(-0.5, len(names) - 0.5)
+    title = "X-RLHF under B-Pref's teachers (5,000 pairs; mean ± sd, seeds as dots)"
+    ax.set_ylabel("Kendall's tau (held-out MediumStick)")
+    ax.set_title(title, fontsize=10.5)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    written.append(root / "teacher.png")
+    written.append(out / "teacher.png")
     fig.savefig(written[-1], dpi=110, metadata={"Software": None})
     plt.close(fig)
     return written

@@ -16,7 +16,8 @@ present) and prints two tables for one held-out embodiment and config, and a thi
 every ``docs/*.md`` beside it (``<!-- reward-table:start -->`` ... ``<!-- reward-table:end -->`` holds
 tables 1 and 2, ``<!-- reward-transfer:start -->`` ... ``<!-- reward-transfer:end -->`` table 3,
 ``<!-- ablation:start -->`` ... ``<!-- ablation:end -->`` the ablation table of ``scripts/ablation.py``,
-``<!-- robust-targets:start -->`` ... ``<!-- robust-targets:end -->`` that of ``scripts/robust_targets.py``),
+``<!-- robust-targets:start -->`` ... ``<!-- robust-targets:end -->`` that of ``scripts/robust_targets.py``,
+``<!-- label-study:start -->`` ... ``<!-- label-study:end -->`` that of ``scripts/label_study.py``),
 and names the files it changed.
 
     python scripts/reward_table.py --embodiment mediumstick --config quick
@@ -199,9 +200,11 @@ def transfer_table(root: Path, config: str) -> str:
 
 def blocks(root: Path, embodiment: str, config: str) -> dict[str, str]:
     """The text of every generated block, by marker name: tables 1 and 2, table 3, the ablation of
-    ``xrlhf_robust`` (``scripts/ablation.py``, its cells in ``ablation/`` beside ``root``) and its targets
-    (``scripts/robust_targets.py``, with ``scores.csv`` beside ``root``)."""
+    ``xrlhf_robust`` (``scripts/ablation.py``, its cells in ``ablation/`` beside ``root``), its targets
+    (``scripts/robust_targets.py``, with ``scores.csv`` beside ``root``) and the label studies
+    (``scripts/label_study.py``, ``label-study/`` beside ``root``)."""
     from ablation import table as ablation_table
+    from label_study import table as label_table
     from robust_targets import table as targets_table
 
     return {
@@ -209,6 +212,7 @@ def blocks(root: Path, embodiment: str, config: str) -> dict[str, str]:
         "reward-transfer": transfer_table(root, config),
         "ablation": ablation_table(root.parent / "ablation") + "\n",
         "robust-targets": targets_table(root, root.parent / "scores.csv"),
+        "label-study": label_table(root.parent / "label-study"),
     }
 
 

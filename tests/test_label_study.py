@@ -38,6 +38,26 @@ def test_the_default_cells_are_the_reward_grids_own(study):
 
 
 @pytest.mark.slow
+def test_the_committed_figures_are_what_plot_draws_from_the_committed_cells(study, tmp_path):
+    committed = ROOT / "leaderboard" / "label-study"
+    drawn = study.plot(committed, tmp_path)
+    assert [p.name for p in drawn] == ["budget.png", "teacher.png"]
+    for path in drawn:
+        assert path.read_bytes() == (committed / path.name).read_bytes(), (
+            f"leaderboard/label-study/{path.name}: rerun python scripts/label_study.py --plot"
+        )
+
+
+def test_the_table_lists_every_setting_with_the_seeds_in(study, tmp_path):
+    text = study.table(tmp_path)  # no cells of its own: only the reward-quality grid's 5,000-pair oracle cells
+    rows = [line.split(" | ") for line in text.splitlines()[2:]]
+    assert len(rows) == len(study.BUDGETS) * len(study.BUDGET_METHODS) + len(study.TEACHERS)
+    assert rows[0][:3] == ["| budget", "xrlhf", "250 pairs"] and rows[0][-1] == "0 |"
+    five_thousand = [r for r in rows if r[2] in ("5,000 pairs", "oracle")]
+    assert len(five_thousand) == 3 and all(r[-1] == "5 |" for r in five_thousand)
+
+
+@pytest.mark.slow
 def test_a_teacher_cell_runs_xrlhf_unchanged_with_the_teacher_in_its_labels(study, tmp_path, monkeypatch):
     out = tmp_path / "cell"
     python, script, *command = study.argv("xrlhf", "myopic-0.9", 0, out)
