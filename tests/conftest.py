@@ -3,10 +3,12 @@ leaderboard filed as the sweep files it (a test that needs it is ``slow``: 15 me
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import runpy
 import shutil
 import sys
+import types
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -65,6 +67,19 @@ def rollout(env: gym.Env, actions: np.ndarray, seed: int) -> list[tuple]:
     for a in actions:
         steps.append(env.step(a))
     return steps
+
+
+def load_module(path: Path, name: str) -> types.ModuleType:
+    """Import the file ``path`` (a method file or a script) as the module ``name``; its ``__main__`` block does not run.
+
+    The module is put in ``sys.modules`` first: dataclasses and tyro resolve annotations through it.
+    """
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None, path
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def run_script(script: Path, *argv: str) -> None:

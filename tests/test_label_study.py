@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 
 import pytest
-from conftest import run_script
+from conftest import load_module, run_script
 
 from mqme_bench.results import read_result
 
@@ -16,11 +15,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("label_study", ROOT / "scripts" / "label_study.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_module(ROOT / "scripts" / "label_study.py", "label_study")
 
 
 def test_the_studies_cover_every_setting_and_seed_seed_major(study):

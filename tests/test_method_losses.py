@@ -2,24 +2,19 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from conftest import load_module
 
 ALGORITHMS = Path(__file__).resolve().parent.parent / "algorithms"
 
 
 def load(name: str):
     """Import ``algorithms/<name>.py`` as a module (its ``__main__`` block does not run)."""
-    spec = importlib.util.spec_from_file_location(f"algorithm_{name}", ALGORITHMS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses resolve their annotations through sys.modules
-    spec.loader.exec_module(module)
-    return module
+    return load_module(ALGORITHMS / f"{name}.py", f"algorithm_{name}")
 
 
 @pytest.fixture(scope="module")

@@ -3,21 +3,16 @@ the committed results, and ``--readme README.md`` rewrites every one of them, wh
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_module
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _load_table_module():
-    spec = importlib.util.spec_from_file_location("reward_table", ROOT / "scripts" / "reward_table.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_module(ROOT / "scripts" / "reward_table.py", "reward_table")
 
 
 def _block(doc: str, name: str) -> str:

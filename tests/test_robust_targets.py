@@ -3,22 +3,17 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_module
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
 def targets():
-    spec = importlib.util.spec_from_file_location("robust_targets", ROOT / "scripts" / "robust_targets.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_module(ROOT / "scripts" / "robust_targets.py", "robust_targets")
 
 
 def write_scores(path: Path, runs: dict[tuple[str, str], list[tuple[float, float]]]) -> Path:

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from conftest import load_module
 
 from mqme_bench.envs.geometry import COLOR_NAMES, DEBRIS_SHAPES
 from mqme_bench.envs.render import SceneStyle, base_color, render_states
@@ -20,11 +19,7 @@ ALGORITHMS = Path(__file__).resolve().parent.parent / "algorithms"
 
 @pytest.fixture(scope="module")
 def robust():
-    spec = importlib.util.spec_from_file_location("algorithm_xrlhf_robust", ALGORITHMS / "xrlhf_robust.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses resolve their annotations through sys.modules
-    spec.loader.exec_module(module)
-    return module
+    return load_module(ALGORITHMS / "xrlhf_robust.py", "algorithm_xrlhf_robust")
 
 
 def test_the_training_palette_never_comes_near_a_colour_the_recoloured_stress_set_draws(robust):
