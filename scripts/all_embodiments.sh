@@ -83,6 +83,7 @@ case "${1:-}" in
         --holdout "$(IFS=,; echo "${HOLDOUTS[*]}")" --seeds "$seed" --config quick --jobs 2 \
         --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" --reuse-rewards "$MQME_GRID_ROOT" \
         --rebuild "$MAIN/leaderboard" --commit
+      flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables  # the RL numbers of the docs
     done
     ;;
   labels)
@@ -96,6 +97,7 @@ case "${1:-}" in
         --holdout mediumstick \
         --seeds "$seed" --config quick --jobs 2 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
         --rebuild "$MAIN/leaderboard" --commit
+      flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables  # the RL numbers of the docs
     done
     ;;
   robust|robust-rl|ablation)
@@ -107,6 +109,7 @@ case "${1:-}" in
         "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods xrlhf_robust --holdout mediumstick --seeds 0-4 \
           --config quick --jobs 1 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
           --reuse-rewards "$MQME_GRID_ROOT" --rebuild "$MAIN/leaderboard" --commit
+        flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables  # the RL numbers of the docs
       } &
     fi
     if [ "$1" != robust-rl ]; then
@@ -121,6 +124,7 @@ case "${1:-}" in
     "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods "$method" --holdout mediumstick --seeds 0-4 \
       --config quick --jobs 1 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
       --rebuild "$MAIN/leaderboard" --commit
+    flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables  # the RL numbers of the docs
     ;;
   *)
     echo "usage: $0 rewards|labels|rl|extra|robust|robust-rl|ablation|dense|row <method>" >&2

@@ -17,7 +17,8 @@ every ``docs/*.md`` beside it (``<!-- reward-table:start -->`` ... ``<!-- reward
 tables 1 and 2, ``<!-- reward-transfer:start -->`` ... ``<!-- reward-transfer:end -->`` table 3,
 ``<!-- ablation:start -->`` ... ``<!-- ablation:end -->`` the ablation table of ``scripts/ablation.py``,
 ``<!-- robust-targets:start -->`` ... ``<!-- robust-targets:end -->`` that of ``scripts/robust_targets.py``,
-``<!-- label-study:start -->`` ... ``<!-- label-study:end -->`` that of ``scripts/label_study.py``),
+``<!-- label-study:start -->`` ... ``<!-- label-study:end -->`` that of ``scripts/label_study.py``,
+``<!-- grid-cost:start -->`` ... ``<!-- grid-cost:end -->`` the paragraph of ``scripts/grid_cost.py``),
 and names the files it changed.
 
     python scripts/reward_table.py --embodiment mediumstick --config quick
@@ -201,9 +202,11 @@ def transfer_table(root: Path, config: str) -> str:
 def blocks(root: Path, embodiment: str, config: str) -> dict[str, str]:
     """The text of every generated block, by marker name: tables 1 and 2, table 3, the ablation of
     ``xrlhf_robust`` (``scripts/ablation.py``, its cells in ``ablation/`` beside ``root``), its targets
-    (``scripts/robust_targets.py``, with ``scores.csv`` beside ``root``) and the label studies
-    (``scripts/label_study.py``, ``label-study/`` beside ``root``)."""
+    (``scripts/robust_targets.py``, with ``scores.csv`` beside ``root``), the label studies
+    (``scripts/label_study.py``, ``label-study/`` beside ``root``) and what the runs cost
+    (``scripts/grid_cost.py``)."""
     from ablation import table as ablation_table
+    from grid_cost import paragraph as cost_paragraph
     from label_study import table as label_table
     from robust_targets import table as targets_table
 
@@ -213,6 +216,7 @@ def blocks(root: Path, embodiment: str, config: str) -> dict[str, str]:
         "ablation": ablation_table(root.parent / "ablation") + "\n",
         "robust-targets": targets_table(root, root.parent / "scores.csv"),
         "label-study": label_table(root.parent / "label-study"),
+        "grid-cost": cost_paragraph(root.parent),
     }
 
 

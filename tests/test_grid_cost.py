@@ -1,0 +1,35 @@
+"""The grid's cost: the wall times the committed files record, summed, and what is left costed at the same rates."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+from conftest import load_module
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def cost():
+    return load_module(ROOT / "scripts" / "grid_cost.py", "grid_cost")
+
+
+def test_sac_time_is_summed_the_random_policy_aside_and_what_is_left_costed_at_the_mean(cost, tmp_path):
+    with (tmp_path / "scores.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, ["method", "config", "rl_wall_time_s"])
+        writer.writeheader()
+        writer.writerows([{"method": "gt_sac", "config": "quick", "rl_wall_time_s": s} for s in (1200, 2400)])
+        writer.writerow({"method": "random", "config": "quick", "rl_wall_time_s": 6})
+        writer.writerow({"method": "gt_sac", "config": "paper", "rl_wall_time_s": 99999})  # another config
+    text = cost.paragraph(tmp_path)
+    assert text.startswith("The committed runs took 1.0 core-hours of SAC (2 runs, 30.0 min each on average) and "
+                           "0.0 core-hours of reward learning (0 reward stages, 0.0 min each)")  # fmt: skip
+    left = cost.GRID["rl"] - 3  # at 30 min each, two at a time
+    assert f"still needs {left} SAC runs and {cost.GRID['reward']} reward stages: about {left / 4:.0f} more" in text
+
+
+def test_the_grid_counts_every_row_of_every_held_out_embodiment_and_the_mediumstick_rows(cost):
+    assert cost.GRID["rl"] == (10 * 4 + 3) * 5
+    assert cost.GRID["reward"] == 12 * 4 * 5 + 5 * 5 + 13 * 5
