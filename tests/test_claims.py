@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from mqme_bench.leaderboard import claims, overall, tables
+from mqme_bench.leaderboard import claims, overall, page, tables
 from mqme_bench.leaderboard.aggregate import RunScore
 
 SEEDS = (0, 1, 2, 3, 4)
@@ -106,3 +106,15 @@ def test_the_leaderboard_lists_every_claim_per_held_out_embodiment():
     assert [c["the paper's conclusion"] for c in cells] == list(claims.STATEMENTS.values())
     assert list(cells[0])[1:] == [f"held-out {e}" for e in overall.HELD_OUT]
     assert all(c[f"held-out {e}"].startswith(("holds: ", "does not hold: ")) for c in cells for e in overall.HELD_OUT)
+
+
+def test_the_readme_and_the_page_show_the_claims_below_the_aggregate():
+    all_runs = [r for e in overall.HELD_OUT for r in runs(e, PAPER_SCORES, TAUS)]
+    ov = overall.Overall("quick", [], {}, claims.check(all_runs, overall.HELD_OUT, SEEDS))
+    readme = tables.readme([], [ov])
+    section = readme.split("### The paper's conclusions on every held-out embodiment, `quick` config", 1)[1]
+    assert "| the paper's conclusion | held-out gripper |" in section
+    assert "- XIRL on the MQME demos collapses (normalised < 10): holds on gripper, shortstick, mediumstick, " \
+           "longstick." in section  # fmt: skip
+    html = page.index_html([], [ov], {})
+    assert '<table id="quick__all__claims">' in html and "holds: xirl_mixed 5.0" in html
