@@ -24,9 +24,11 @@
 set -euo pipefail
 MAIN=$(cd "$(dirname "$0")/.." && pwd)
 # Both hold every method file byte for byte as the MediumStick submissions' (879001f began the reward stages),
-# plus gt_dense_sac.py, xrlhf_robust.py (frozen from here on), label_study.py and ablation.py.
+# plus gt_dense_sac.py, xrlhf_robust.py (frozen from 443af99 on), label_study.py and ablation.py. RUN_COMMIT
+# moved from 443af99 to b217c73 (algorithms/ unchanged between them) for the leaderboard's claims section and
+# the xrlhf_robust_no_restyle method spec.
 REWARDS_COMMIT=${REWARDS_COMMIT:-443af998058e43667991a0cc330facd698268a7c}
-RUN_COMMIT=${RUN_COMMIT:-443af998058e43667991a0cc330facd698268a7c}
+RUN_COMMIT=${RUN_COMMIT:-b217c73a71610f08b324a6d3806dd00ba8db4826}
 PYTHON=${PYTHON:-python}
 if [ "${1:-}" = rewards ]; then
   GRID_COMMIT=$REWARDS_COMMIT WT=${GRID_WORKTREE:-$(dirname "$MAIN")/mqme-grid-worktree}
