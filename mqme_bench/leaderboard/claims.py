@@ -127,23 +127,15 @@ def _undecided(emb: _Embodiment, methods: Sequence[str]) -> Verdict | None:
     return None
 
 
-def _best(emb: _Embodiment, method: str, among: Sequence[str]) -> Verdict:
-    undecided = _undecided(emb, among)
+def _best(emb: _Embodiment, method: str, among: Sequence[str], by_tau: bool = False) -> Verdict:
+    """Whether ``method`` beats every other of ``among`` on its mean normalised score (or mean tau)."""
+    undecided = _undecided(emb, among) or (_untaued(emb) if by_tau else None)
     if undecided is not None:
         return undecided
-    others = sorted((m for m in among if m != method), key=lambda m: (-emb.mean(m), m))
-    rival = others[0]
-    holds = emb.mean(method) > emb.mean(rival)
-    return Verdict(holds, emb.order(method, rival) if holds else emb.order(rival, method))
-
-
-def _best_tau(emb: _Embodiment) -> Verdict:
-    undecided = _undecided(emb, PAPER_METHODS) or _untaued(emb)
-    if undecided is not None:
-        return undecided
-    rival = sorted((m for m in PAPER_METHODS if m != "xrlhf"), key=lambda m: (-emb.tau(m), m))[0]
-    holds = emb.tau("xrlhf") > emb.tau(rival)
-    return Verdict(holds, emb.order("xrlhf", rival, by_tau=True) if holds else emb.order(rival, "xrlhf", by_tau=True))
+    score = emb.tau if by_tau else emb.mean
+    rival = sorted((m for m in among if m != method), key=lambda m: (-score(m), m))[0]
+    holds = score(method) > score(rival)
+    return Verdict(holds, emb.order(method, rival, by_tau) if holds else emb.order(rival, method, by_tau))
 
 
 def _untaued(emb: _Embodiment) -> Verdict | None:
@@ -206,7 +198,7 @@ def check(
                 taus[method] = np.array(values)
         per[emb] = _Embodiment(finals, taus, emb in refs)
     judges = {
-        "xrlhf_best_tau": _best_tau,
+        "xrlhf_best_tau": lambda e: _best(e, "xrlhf", PAPER_METHODS, by_tau=True),
         "xirl_best": lambda e: _best(e, "xirl", PAPER_METHODS),
         "xirl_above_gt": _above_gt,
         "xrlhf_best_mqme": lambda e: _best(e, "xrlhf", MQME_METHODS),
