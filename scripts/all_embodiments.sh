@@ -11,6 +11,7 @@
 #   scripts/all_embodiments.sh robust-rl # ... its reward and RL stages alone; `ablation`: the ablation alone
 #   scripts/all_embodiments.sh dense     # the gt_dense_sac row alone (MediumStick, RL), one core
 #   scripts/all_embodiments.sh row <m>   # method <m>'s MediumStick RL row alone, one core
+#   scripts/all_embodiments.sh stop      # stop every running phase; the cells in flight are removed
 #
 # Resumable: rerun it and finished cells are skipped, killed RL runs resume from their checkpoints.
 # Every finished cell is committed on its own (results, stress metrics, submissions and the
@@ -23,6 +24,21 @@
 # tests/test_golden.py pins the numbers. Two cells at a time (one per core), each one thread.
 set -euo pipefail
 MAIN=$(cd "$(dirname "$0")/.." && pwd)
+if [ "${1:-}" = stop ]; then
+  # Each phase runs in its caller's process group (with any loop that started it): end the groups, then
+  # any method process left. A cell in flight has written nothing to git yet: its untracked files under
+  # the folders the grid fills are removed (the RL runs' checkpoints stay in the worktree, to resume).
+  for pid in $(pgrep -f "all_embodiments[.]sh" | grep -vx "$$"); do
+    pgid=$(ps -o pgid= -p "$pid" | tr -d ' ')
+    [ -z "$pgid" ] || [ "$pgid" = "$(ps -o pgid= -p $$ | tr -d ' ')" ] || kill -TERM -- "-$pgid" 2>/dev/null || true
+  done
+  sleep 3
+  pkill -TERM -f "mqme-(grid|run)-worktree" || true
+  sleep 2
+  git -C "$MAIN" ls-files -z --others --exclude-standard -- leaderboard/results leaderboard/label-study \
+    leaderboard/ablation | xargs -0 -r -I{} sh -c 'echo "removed (cell in flight): $1"; rm -f "$1"' _ "$MAIN/{}"
+  exit 0
+fi
 # Both hold every method file byte for byte as the MediumStick submissions' (879001f began the reward stages),
 # plus gt_dense_sac.py, xrlhf_robust.py (frozen from 443af99 on), label_study.py and ablation.py. RUN_COMMIT
 # moved from 443af99 to b217c73 (algorithms/ unchanged between them) for the leaderboard's claims section and
@@ -129,7 +145,7 @@ case "${1:-}" in
     flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables  # the RL numbers of the docs
     ;;
   *)
-    echo "usage: $0 rewards|labels|rl|extra|robust|robust-rl|ablation|dense|row <method>" >&2
+    echo "usage: $0 rewards|labels|rl|extra|robust|robust-rl|ablation|dense|row <method>|stop" >&2
     exit 2
     ;;
 esac
