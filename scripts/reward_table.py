@@ -202,7 +202,7 @@ def transfer_table(root: Path, config: str) -> str:
 def blocks(root: Path, embodiment: str, config: str) -> dict[str, str]:
     """The text of every generated block, by marker name: tables 1 and 2, table 3, the ablation of
     ``xrlhf_robust`` (``scripts/ablation.py``, its cells in ``ablation/`` beside ``root``), its targets
-    (``scripts/robust_targets.py``, with ``scores.csv`` beside ``root``), the label studies
+    (``scripts/robust_targets.py``, with ``scores.csv`` and ``ablation/`` beside ``root``), the label studies
     (``scripts/label_study.py``, ``label-study/`` beside ``root``) and what the runs cost
     (``scripts/grid_cost.py``)."""
     from ablation import table as ablation_table
@@ -214,7 +214,7 @@ def blocks(root: Path, embodiment: str, config: str) -> dict[str, str]:
         "reward-table": table(root, embodiment, config),
         "reward-transfer": transfer_table(root, config),
         "ablation": ablation_table(root.parent / "ablation") + "\n",
-        "robust-targets": targets_table(root, root.parent / "scores.csv"),
+        "robust-targets": targets_table(root, root.parent / "scores.csv", root.parent / "ablation"),
         "label-study": label_table(root.parent / "label-study"),
         "grid-cost": cost_paragraph(root.parent),
     }

@@ -11,6 +11,10 @@ Held-out MediumStick, quick config, seeds 0-4, scored by the benchmark's own fil
   the normalised sample efficiency (the mean of a run's evaluation curve);
 * the aggregate: whether the method ranks first by IQM over all four held-out embodiments.
 
+Beside the file's defaults, the same targets for its strongest ablation, ``--restyle 0`` (no appearance
+randomisation): its reward cells are the ablation's (``leaderboard/ablation/no-restyle/...``), its RL row
+``xrlhf_robust_no_restyle``; it is a MediumStick row only, so it has no aggregate.
+
 A target whose seeds are not all in says "not yet". ``scripts/reward_table.py --readme README.md``
 writes the table between ``<!-- robust-targets:start -->`` and ``<!-- robust-targets:end -->``.
 
@@ -35,17 +39,19 @@ from mqme_bench.run_key import RunKey
 
 ROOT: Final = Path(__file__).resolve().parent.parent
 METHOD: Final = "xrlhf_robust"
+ABLATION: Final = ("no-restyle", "xrlhf_robust_no_restyle")  # (the ablation's variant, its RL row)
 HELD_OUT: Final = "mediumstick"
 CONFIG: Final = "quick"
 SEEDS: Final = range(5)
 RUNS_IN_AGGREGATE: Final = 20  # 4 held-out embodiments x 5 seeds
 
 
-def _reward_numbers(results: Path) -> dict[str, list[float]]:
-    """Each reward number over the seeds whose reward and stress metrics are both in."""
+def _reward_numbers(results: Path, method: str) -> dict[str, list[float]]:
+    """Each reward number of ``method``'s cells under ``results``, over the seeds whose reward and stress
+    metrics are both in."""
     out: dict[str, list[float]] = defaultdict(list)
     for seed in SEEDS:
-        cell = RunKey(METHOD, HELD_OUT, CONFIG, seed).results_dir(results)
+        cell = RunKey(method, HELD_OUT, CONFIG, seed).results_dir(results)
         if not ((cell / "reward.json").is_file() and (cell / "stress.json").is_file()):
             continue
         result = read_result(cell / "reward.json")
@@ -76,44 +82,60 @@ def _verdict(values: list[float], met: bool) -> str:
     return "yes" if met else "no"
 
 
-def table(results: Path, scores_csv: Path) -> str:
-    """The Markdown table: one row per target, what was measured and whether it is met."""
-    reward = _reward_numbers(results)
+def table(results: Path, scores_csv: Path, ablation: Path) -> str:
+    """The Markdown table: one row per target, what the file's defaults and its ``--restyle 0`` ablation
+    measured and whether each meets it; ``ablation`` holds the ablation's reward cells."""
     rows = _scores(scores_csv)
-    mine = [r for r in rows if r["method"] == METHOD and r["embodiment"] == HELD_OUT and r["normalised_final"]]
-    final = [float(r["normalised_final"]) for r in mine]
-    efficiency = [float(r["normalised_efficiency"]) for r in mine]
-    lines = ["| target | measured | met |", "|---|---|---|"]
+    variant, variant_row = ABLATION
+    columns = [_measured(_reward_numbers(results, METHOD), rows, METHOD),
+               _measured(_reward_numbers(ablation, variant), rows, variant_row)]  # fmt: skip
+    columns[0].append(_aggregate(rows))
+    columns[1].append(("MediumStick only", "–"))
+    lines = [f"| target | defaults (`{METHOD}`) | met | `--restyle 0` (`{variant_row}`) | met |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for target, *cells in zip(TARGETS, *columns, strict=True):
+        lines.append(f"| {target} | " + " | ".join(" | ".join(cell) for cell in cells) + " |")
+    return "\n".join(lines) + "\n"
 
-    def tau_row(name: str, key: str, bound: float) -> None:
+
+TARGETS: Final = (
+    "Kendall's tau on the clean test demos >= 0.93",
+    "recoloured tau >= 0.85",
+    "near-miss tau >= 0.88",
+    "reward learning <= 5 min per seed (the fastest seed)",
+    "RL: normalised final score >= 130, the 95 % interval's lower end above 100",
+    "RL: normalised sample efficiency >= 200",
+    "ranks first by IQM over all four held-out embodiments",
+)
+
+
+def _measured(reward: dict[str, list[float]], rows: list[dict[str, str]], rl_method: str) -> list[tuple[str, str]]:
+    """(measured, met) for every target of ``TARGETS`` but the aggregate: the reward numbers, then the RL row
+    ``rl_method``'s on ``HELD_OUT``."""
+    out = []
+    for key, bound in (("clean", 0.93), ("recoloured", 0.85), ("near-miss", 0.88)):
         xs = reward[key]
         measured = f"{_mean_sd(xs)} ({len(xs)} seeds)" if xs else "–"
-        lines.append(f"| {name} >= {bound} | {measured} | {_verdict(xs, bool(xs) and statistics.mean(xs) >= bound)} |")
-
-    tau_row("Kendall's tau on the clean test demos", "clean", 0.93)
-    tau_row("recoloured tau", "recoloured", 0.85)
-    tau_row("near-miss tau", "near-miss", 0.88)
+        out.append((measured, _verdict(xs, bool(xs) and statistics.mean(xs) >= bound)))
     minutes = reward["minutes"]
     if minutes:
         measured = (f"fastest {min(minutes):.1f} min, median {statistics.median(minutes):.1f}, slowest "
                     f"{max(minutes):.1f} ({len(minutes)} seeds)")  # fmt: skip
-        met = _verdict(minutes, min(minutes) <= 5.0)
+        out.append((measured, _verdict(minutes, min(minutes) <= 5.0)))
     else:
-        measured, met = "–", "not yet"
-    lines.append(f"| reward learning <= 5 min per seed (the fastest seed) | {measured} | {met} |")
+        out.append(("–", "not yet"))
+    mine = [r for r in rows if r["method"] == rl_method and r["embodiment"] == HELD_OUT and r["normalised_final"]]
+    final = [float(r["normalised_final"]) for r in mine]
+    efficiency = [float(r["normalised_efficiency"]) for r in mine]
     if final:
         lo, hi = stats.bootstrap_ci(np.array(final), stats.mean)
         measured = f"{statistics.mean(final):.1f} [{lo:.1f}, {hi:.1f}] ({len(final)} seeds)"
-        met = _verdict(final, statistics.mean(final) >= 130 and lo > 100)
+        out.append((measured, _verdict(final, statistics.mean(final) >= 130 and lo > 100)))
     else:
-        measured, met = "–", "not yet"
-    lines.append(f"| RL: normalised final score >= 130, the 95 % interval's lower end above 100 | {measured} | {met} |")
+        out.append(("–", "not yet"))
     measured = f"{_mean_sd(efficiency, 1)} ({len(efficiency)} seeds)" if efficiency else "–"
-    met = _verdict(efficiency, bool(efficiency) and statistics.mean(efficiency) >= 200)
-    lines.append(f"| RL: normalised sample efficiency >= 200 | {measured} | {met} |")
-    measured, met = _aggregate(rows)
-    lines.append(f"| ranks first by IQM over all four held-out embodiments | {measured} | {met} |")
-    return "\n".join(lines) + "\n"
+    out.append((measured, _verdict(efficiency, bool(efficiency) and statistics.mean(efficiency) >= 200)))
+    return out
 
 
 def _aggregate(rows: list[dict[str, str]]) -> tuple[str, str]:
@@ -132,7 +154,8 @@ def _aggregate(rows: list[dict[str, str]]) -> tuple[str, str]:
 
 
 def main() -> int:
-    print(table(ROOT / "leaderboard" / "results", ROOT / "leaderboard" / "scores.csv"), end="")
+    leaderboard = ROOT / "leaderboard"
+    print(table(leaderboard / "results", leaderboard / "scores.csv", leaderboard / "ablation"), end="")
     return 0
 
 

@@ -29,21 +29,22 @@ def write_scores(path: Path, runs: dict[tuple[str, str], list[tuple[float, float
     return path
 
 
-def rows_of(text: str) -> dict[str, list[str]]:
+def rows_of(text: str, column: int = 0) -> dict[str, list[str]]:
+    """target -> [measured, met] of the file's defaults (``column`` 0) or of its ablation (1)."""
     lines = [line.strip("|").split(" | ") for line in text.splitlines()[2:]]
-    return {cells[0].strip(): [c.strip() for c in cells[1:]] for cells in lines}
+    return {cells[0].strip(): [c.strip() for c in cells[1 + 2 * column : 3 + 2 * column]] for cells in lines}
 
 
 def test_rl_targets_wait_for_five_seeds_then_need_the_mean_and_the_interval(targets, tmp_path):
     few = write_scores(tmp_path / "few.csv", {("xrlhf_robust", "mediumstick"): [(140.0, 210.0)] * 2})
-    got = rows_of(targets.table(tmp_path / "results", few))
+    got = rows_of(targets.table(tmp_path / "results", few, tmp_path / "ablation"))
     rl = got["RL: normalised final score >= 130, the 95 % interval's lower end above 100"]
     assert rl == ["140.0 [140.0, 140.0] (2 seeds)", "not yet (2 of 5 seeds)"]
     assert got["Kendall's tau on the clean test demos >= 0.93"] == ["–", "not yet (0 of 5 seeds)"]
 
     wide = [(300.0, 210.0), (40.0, 220.0), (60.0, 230.0), (150.0, 200.0), (110.0, 190.0)]  # mean 132, wide interval
     scores = write_scores(tmp_path / "wide.csv", {("xrlhf_robust", "mediumstick"): wide})
-    got = rows_of(targets.table(tmp_path / "results", scores))
+    got = rows_of(targets.table(tmp_path / "results", scores, tmp_path / "ablation"))
     measured, met = got["RL: normalised final score >= 130, the 95 % interval's lower end above 100"]
     assert measured.startswith("132.0 [") and met == "no"  # the mean is there, the interval's lower end is not
     assert got["RL: normalised sample efficiency >= 200"] == ["210.0 ± 15.8 (5 seeds)", "yes"]
@@ -54,9 +55,21 @@ def test_the_aggregate_ranks_only_methods_with_every_run(targets, tmp_path):
     scores = {"xrlhf_robust": 120.0, "xirl": 110.0}
     runs = {(m, e): [(score, 100.0)] * 5 for m, score in scores.items() for e in embodiments}
     runs["better_but_partial", "gripper"] = [(500.0, 100.0)] * 5
-    got = rows_of(targets.table(tmp_path / "results", write_scores(tmp_path / "s.csv", runs)))
+    got = rows_of(targets.table(tmp_path / "results", write_scores(tmp_path / "s.csv", runs), tmp_path / "ablation"))
     assert got["ranks first by IQM over all four held-out embodiments"] == ["rank 1 of 2, IQM 120.0", "yes"]
     del runs["xrlhf_robust", "longstick"]
-    got = rows_of(targets.table(tmp_path / "results", write_scores(tmp_path / "s.csv", runs)))
+    got = rows_of(targets.table(tmp_path / "results", write_scores(tmp_path / "s.csv", runs), tmp_path / "ablation"))
     aggregate = got["ranks first by IQM over all four held-out embodiments"]
     assert aggregate == ["15 of 20 runs in", "not yet (15 of 20 runs)"]
+
+
+def test_the_ablation_column_reads_its_own_rl_row_and_has_no_aggregate(targets, tmp_path):
+    runs = {("xrlhf_robust", "mediumstick"): [(100.0, 150.0)] * 5,
+            ("xrlhf_robust_no_restyle", "mediumstick"): [(131.0, 150.0)] * 5}  # fmt: skip
+    text = targets.table(tmp_path / "results", write_scores(tmp_path / "s.csv", runs), tmp_path / "ablation")
+    defaults, ablation = rows_of(text, 0), rows_of(text, 1)
+    rl = "RL: normalised final score >= 130, the 95 % interval's lower end above 100"
+    assert defaults[rl] == ["100.0 [100.0, 100.0] (5 seeds)", "no"]
+    assert ablation[rl] == ["131.0 [131.0, 131.0] (5 seeds)", "yes"]
+    assert ablation["ranks first by IQM over all four held-out embodiments"] == ["MediumStick only", "–"]
+    assert ablation["recoloured tau >= 0.85"] == ["–", "not yet (0 of 5 seeds)"]  # no ablation cells here
