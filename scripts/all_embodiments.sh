@@ -88,10 +88,14 @@ export PYTHON
 
 case "${1:-}" in
   rewards)
-    # One cell per line, seed-major so that seed 0 of every (method, embodiment) lands first.
+    # One cell per line, seed-major so that seed 0 of every (method, embodiment) lands first. A cell whose
+    # stress metrics (its last file) are committed is done: left out here, it costs nothing on a rerun.
     for seed in 0 1 2 3 4; do
       for emb in "${HOLDOUTS[@]}"; do
-        for method in "${LEARNED[@]}" "${NULL_ROWS[@]}"; do echo "$seed $emb $method"; done
+        for method in "${LEARNED[@]}" "${NULL_ROWS[@]}"; do
+          git -C "$MAIN" ls-files --error-unmatch "$MQME_GRID_ROOT/$method/$emb/quick/seed$seed/stress.json" \
+            >/dev/null 2>&1 || echo "$seed $emb $method"
+        done
       done
     done | xargs -P 2 -L 1 bash -c 'rewards_cell "$@"' _
     ;;
