@@ -27,16 +27,19 @@ MAIN=$(cd "$(dirname "$0")/.." && pwd)
 if [ "${1:-}" = stop ]; then
   # Each phase runs in its caller's process group (with any loop that started it): end the groups, then
   # any method process left. A cell in flight has written nothing to git yet: its untracked files under
-  # the folders the grid fills are removed (the RL runs' checkpoints stay in the worktree, to resume).
-  for pid in $(pgrep -f "all_embodiments[.]sh" | grep -vx "$$"); do
-    pgid=$(ps -o pgid= -p "$pid" | tr -d ' ')
-    [ -z "$pgid" ] || [ "$pgid" = "$(ps -o pgid= -p $$ | tr -d ' ')" ] || kill -TERM -- "-$pgid" 2>/dev/null || true
+  # the folders the grid fills (its lock included) are removed, then its empty folders (the RL runs'
+  # checkpoints stay in the worktree, to resume).
+  own=$(ps -o pgid= -p $$ | tr -d ' ')
+  for pgid in $(ps -eo pgid=,args= | awk -v own="$own" '/all_embodiments[.]sh/ && $1 != own {print $1}' | sort -u); do
+    kill -TERM -- "-$pgid" 2>/dev/null || true
   done
   sleep 3
   pkill -TERM -f "mqme-(grid|run)-worktree" || true
   sleep 2
-  git -C "$MAIN" ls-files -z --others --exclude-standard -- leaderboard/results leaderboard/label-study \
-    leaderboard/ablation | xargs -0 -r -I{} sh -c 'echo "removed (cell in flight): $1"; rm -f "$1"' _ "$MAIN/{}"
+  grid_folders=("$MAIN/leaderboard/results" "$MAIN/leaderboard/label-study" "$MAIN/leaderboard/ablation")
+  git -C "$MAIN" ls-files -z --others -- "${grid_folders[@]}" \
+    | xargs -0 -r -I{} sh -c 'echo "removed (cell in flight): $1"; rm -f "$1"' _ "$MAIN/{}"
+  find "${grid_folders[@]}" -mindepth 1 -type d -empty -delete 2>/dev/null || true
   exit 0
 fi
 # Both hold every method file byte for byte as the MediumStick submissions' (879001f began the reward stages),
