@@ -137,7 +137,7 @@ def index_html(groups: Sequence[Group], overalls: Sequence[overall.Overall], plo
         '<html lang="en"><head><meta charset="utf-8"><title>mqme-bench leaderboard</title>',
         "<style>body{font-family:sans-serif;max-width:1500px;margin:2em auto;padding:0 1em;color:#222}"
         "table{border-collapse:collapse;font-size:13px;margin:1em 0}th,td{border:1px solid #ccc;padding:4px 6px}"
-        "div.wide{overflow-x:auto}td span{white-space:nowrap}td.cmd code{font-size:12px}"
+        "div.wide{overflow-x:auto}td span{white-space:nowrap}td.cmd{min-width:46em}td.cmd code{font-size:12px}"
         "th{background:#eee}table.board th{cursor:pointer;user-select:none}td.num{text-align:right}"
         "img{max-width:100%;border:1px solid #ddd;margin:.5em 0}code{background:#f4f4f4}</style></head><body>",
         "<h1>mqme-bench leaderboard</h1>",
