@@ -111,9 +111,19 @@ def _children(pid: int) -> list[int]:
 
 
 def _alive(pid: int) -> bool:
+    """Whether any thread of ``pid`` still runs: a killed process's leader turns zombie before its other
+    threads have exited, and its files (the run's ``.lock`` among them) are closed only when the last has."""
     try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
     except OSError:
+        return False
+    return any(_thread_runs(task / "stat") for task in tasks)
+
+
+def _thread_runs(stat: Path) -> bool:
+    try:
+        state = stat.read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:  # the thread has gone meanwhile
         return False
     return state not in ("Z", "X")  # a zombie has died, only its exit status is left
 
@@ -146,7 +156,8 @@ def test_a_killed_sweep_takes_its_cell_with_it_and_a_rerun_resumes_the_run_from_
     assert not run.exists() or read_result(run).status == "running", "an orphan finished the run"
     assert not (subs / "gt_sac__longstick__quick-custom" / "seed0").exists()
     cells = grid.cells(["gt_sac"], ["longstick"], [0], "quick", _short(300, 100))
-    assert [o.status for o in grid.run(cells, submissions=subs, runs=runs, repo=ROOT, progress=False)] == ["done"]
+    outcomes = grid.run(cells, submissions=subs, runs=runs, repo=ROOT, progress=False)
+    assert [o.status for o in outcomes] == ["done"], [o.note for o in outcomes]
     result = read_result(subs / "gt_sac__longstick__quick-custom" / "seed0" / "result.json")
     assert result.status == "finished" and result.resumed_at and [p.step for p in result.curve][-1] == 300
 
