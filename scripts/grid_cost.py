@@ -33,9 +33,12 @@ ALL_HELD_OUT: Final = ("xirl", "xirl_mixed", "goal_classifier", "xrlhf", "xprefs
 """The RL rows of every held-out embodiment (the aggregate's)."""
 MEDIUMSTICK_ONLY: Final = ("gt_dense_sac", "xrlhf_1k", "xrlhf_robust_no_restyle")
 """The RL rows of held-out MediumStick alone."""
-REWARD_STAGES: Final = {"results": 12 * len(EMBODIMENTS) * SEEDS, "ablation": 5 * SEEDS, "label-study": 13 * SEEDS}
-"""Reward stages per folder: 8 learned rewards and 4 null rows on every held-out embodiment; 5 ablation
-variants; 8 label budgets and 5 teachers (the 5,000-pair oracle cells are the reward grid's)."""
+REWARD_STAGES: Final = {"results": 12 * len(EMBODIMENTS) * SEEDS - 2 * (SEEDS - 1), "ablation": 5 * SEEDS,
+                        "label-study": 13 * SEEDS}  # fmt: skip
+"""Reward stages per folder: 8 learned rewards and 4 null rows on every held-out embodiment, 5 seeds each,
+but the two seedless null rows (``pixel_distance``, ``nearest_goal``) once on held-out MediumStick, as
+its grid ran them; 5 ablation variants; 8 label budgets and 5 teachers (the 5,000-pair oracle cells
+are the reward grid's)."""
 GRID: Final = {"rl": (len(ALL_HELD_OUT) * len(EMBODIMENTS) + len(MEDIUMSTICK_ONLY)) * SEEDS,
                "reward": sum(REWARD_STAGES.values())}  # fmt: skip
 """Runs of the whole grid: SAC runs, reward stages."""
@@ -52,9 +55,10 @@ def _rl_seconds(scores_csv: Path) -> tuple[list[float], list[float]]:
 def _reward_seconds(leaderboard: Path) -> list[float]:
     out = []
     for folder in REWARD_STAGES:
-        for path in sorted((leaderboard / folder).glob("**/quick/seed*/reward.json")):
+        for path in sorted((leaderboard / folder).glob("**/seed*/reward.json")):
             result = read_result(path)
-            if result.status == "finished" and result.reward.learning_wall_time_s is not None:
+            quick = result.config.get("name") == "quick"  # label-study folders do not name their config
+            if quick and result.status == "finished" and result.reward.learning_wall_time_s is not None:
                 out.append(result.reward.learning_wall_time_s)
     return out
 

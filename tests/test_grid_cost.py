@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import csv
+import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -32,4 +34,16 @@ def test_sac_time_is_summed_the_random_policy_aside_and_what_is_left_costed_at_t
 
 def test_the_grid_counts_every_row_of_every_held_out_embodiment_and_the_mediumstick_rows(cost):
     assert cost.GRID["rl"] == (10 * 4 + 3) * 5
-    assert cost.GRID["reward"] == 12 * 4 * 5 + 5 * 5 + 13 * 5
+    assert cost.GRID["reward"] == (12 * 4 * 5 - 2 * 4) + 5 * 5 + 13 * 5  # two nulls run once on mediumstick
+
+
+def test_reward_stages_are_counted_in_every_folder_the_label_studys_too(cost, tmp_path):
+    board = ROOT / "leaderboard"
+    cells = ["results/xirl/gripper/quick/seed0", "ablation/consistency-0.1/mediumstick/quick/seed0",
+             "label-study/budget/xrlhf/n250/seed0"]  # fmt: skip
+    for cell in cells:
+        (tmp_path / cell).mkdir(parents=True)
+        shutil.copy(board / cell / "reward.json", tmp_path / cell / "reward.json")
+    (tmp_path / "scores.csv").write_text("method,config,rl_wall_time_s\n")
+    seconds = [json.loads((board / c / "reward.json").read_text())["reward"]["learning_wall_time_s"] for c in cells]
+    assert f"of reward learning (3 reward stages, {sum(seconds) / 180:.1f} min each)" in cost.paragraph(tmp_path)
