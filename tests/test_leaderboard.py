@@ -289,14 +289,19 @@ def test_the_committed_leaderboard_is_what_build_makes_from_the_committed_submis
     assert build.differences(ROOT / "leaderboard" / "submissions", ROOT / "leaderboard") == []
 
 
+COMMITTED = discover(ROOT / "leaderboard" / "submissions")
+
+
+def test_the_leaderboard_has_committed_submissions():
+    assert COMMITTED, "no committed submissions"
+
+
 @pytest.mark.slow
 @pytest.mark.rescore
-def test_every_committed_submission_validates():
-    folders = discover(ROOT / "leaderboard" / "submissions")
-    assert folders, "no committed submissions"
-    for sub in folders:  # in full: each artefact rescored (about 3 s per seed)
-        n = sum(1 for p in sub.iterdir() if p.is_dir())
-        validate(sub, rescore=True, seeds=min(n, 5))
+@pytest.mark.parametrize("sub", COMMITTED, ids=[p.name for p in COMMITTED])  # one test each: spread over workers
+def test_every_committed_submission_validates(sub: Path):
+    n = sum(1 for p in sub.iterdir() if p.is_dir())
+    validate(sub, rescore=True, seeds=min(n, 5))  # in full: each artefact rescored (about 3 s per seed)
 
 
 def test_the_committed_json_schemas_are_current_and_accept_committed_files():
