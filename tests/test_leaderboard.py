@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import itertools
 import json
 import os
@@ -560,6 +561,25 @@ def test_a_group_without_a_learned_reward_shows_no_tau_plot(tiny_board, tmp_path
     readme = (tmp_path / "out" / "README.md").read_text()
     assert "__curves.png)" in readme and "__tau.png" not in readme
     assert "tau plot" not in (tmp_path / "out" / "index.html").read_text()
+
+
+def test_the_label_studies_figures_beside_the_submissions_are_shown_and_not_written(tiny_board, tmp_path):
+    board = tmp_path / "submissions"
+    for method in ("random", "gt_sac"):
+        shutil.copytree(folder(tiny_board, method), folder(board, method))
+    build.build(board, tmp_path / "none")
+    assert "Label budget" not in (tmp_path / "none" / "README.md").read_text()  # no study beside: no section
+    (tmp_path / "label-study").mkdir()
+    budget = tmp_path / "label-study" / "budget.png"
+    budget.write_bytes(b"\x89PNG the budget figure")
+    (tmp_path / "label-study" / "teacher.png").symlink_to(budget)  # a link is not a figure of the study
+    written = build.build(board, tmp_path / "out")
+    assert not any("label-study" in p.parts for p in written)
+    readme = (tmp_path / "out" / "README.md").read_text()
+    assert "## Label budget and teacher noise" in readme and "](label-study/budget.png)" in readme
+    assert "teacher.png" not in readme
+    page = (tmp_path / "out" / "index.html").read_text()
+    assert base64.b64encode(budget.read_bytes()).decode() in page
 
 
 def test_schemas_are_written_atomically_and_never_through_a_link(tmp_path):

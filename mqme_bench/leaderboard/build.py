@@ -21,7 +21,9 @@ config and held-out embodiment, and writes into ``out``:
 * ``plots/<config>__<embodiment>__{curves,final,improvement,tau}.png``: learning curves (mean
   +- standard error), final scores with intervals, probability of improvement between every
   pair of methods, and reward tau against final score (groups with a learned reward only);
-  ``mqme_bench.leaderboard.plots`` draws them, one colour-blind-safe style per method.
+  ``mqme_bench.leaderboard.plots`` draws them, one colour-blind-safe style per method;
+* the label studies' figures, ``label-study/{budget,teacher}.png`` beside ``submissions``, shown
+  (not written) after the groups when present (``label_figures``).
 
 Submissions are data from people we do not know: every text they bring is validated
 (``manifest``, ``results``) and escaped again where the README or the page shows it. ``out``
@@ -81,9 +83,10 @@ def build(
     groups = group_rows(rows)
     overalls = [ov for config in sorted({r.config for r in rows}) if (ov := overall.overall(rows, config))]
     plots = plot_board(groups, overalls, SEEDS)
+    figures = label_figures(submissions)
     files = {
-        out / "README.md": tables.readme(groups, overalls).encode(),
-        out / "index.html": page.index_html(groups, overalls, plots).encode(),
+        out / "README.md": tables.readme(groups, overalls, list(figures)).encode(),
+        out / "index.html": page.index_html(groups, overalls, plots, figures).encode(),
         out / "scores.csv": tables.scores_csv([r for g in groups for r in g.rows], overalls).encode(),
     }
     files.update({out / "plots" / f"{name}.png": data for name, data in plots.items()})
@@ -97,6 +100,17 @@ def build(
             if not path.is_file() or path.read_bytes() != data:
                 write_atomic(path, data)
     return sorted(files)
+
+
+def label_figures(submissions: str | os.PathLike = SUBMISSIONS_DIR) -> dict[str, bytes]:
+    """The label studies' figures in ``label-study/`` beside ``submissions`` (``tables.LABEL_FIGURES``, those present).
+
+    ``scripts/label_study.py --plot`` draws them from the label studies' cells; the build shows them
+    (linked from the README, embedded in the page) and does not write them.
+    """
+    folder = Path(submissions).parent / "label-study"
+    paths = {name: folder / f"{name}.png" for name in tables.LABEL_FIGURES}
+    return {name: path.read_bytes() for name, path in paths.items() if path.is_file() and not path.is_symlink()}
 
 
 _TEMP: Final = re.compile(r"\.(?:README\.md|index\.html|scores\.csv|[^/]+\.png)\.[a-z0-9_]{8}\.tmp")

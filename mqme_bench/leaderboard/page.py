@@ -21,6 +21,8 @@ from mqme_bench.leaderboard.rows import Group
 from mqme_bench.leaderboard.submission import SEEDS
 from mqme_bench.leaderboard.tables import (
     CLAIMS,
+    LABEL_FIGURES,
+    LABEL_STUDIES,
     OVERALL,
     REFERENCES,
     TEXT_COLUMNS,
@@ -130,7 +132,14 @@ def _claims_html(ov: overall.Overall) -> list[str]:
     return parts
 
 
-def index_html(groups: Sequence[Group], overalls: Sequence[overall.Overall], plots: dict[str, bytes]) -> str:
+def index_html(
+    groups: Sequence[Group],
+    overalls: Sequence[overall.Overall],
+    plots: dict[str, bytes],
+    figures: dict[str, bytes] | None = None,
+) -> str:
+    """The page; ``figures``: the label studies' PNGs by ``LABEL_FIGURES`` name (embedded, as the plots are)."""
+    figures = figures or {}
     esc = html.escape
     parts = [
         "<!DOCTYPE html>",
@@ -172,6 +181,11 @@ def index_html(groups: Sequence[Group], overalls: Sequence[overall.Overall], plo
             parts.append("<p><b>Seeds so far</b> (not ranked until 5 seeds are in):</p><ul>")
             parts += [f"<li><code>{esc(r.method)}</code>: {esc(so_far(r))}</li>" for r in group.in_progress]
             parts.append("</ul>")
+    if figures:
+        parts += ["<h2>Label budget and teacher noise</h2>", f"<p>{esc(LABEL_STUDIES).replace('`', '')}</p>"]
+        for name, png in figures.items():
+            alt, b64 = esc(LABEL_FIGURES[name]), base64.b64encode(png).decode()
+            parts.append(f'<img alt="{alt}" src="data:image/png;base64,{b64}">')
     references = reference_cells(groups)
     if references:
         parts += ["<h2>Reference scores</h2>", f"<p>{esc(REFERENCES).replace('`', '')}</p>", '<table id="references">']

@@ -5,7 +5,7 @@
   page (``mqme_bench.leaderboard.page``);
 * ``readme``: how to submit, then per config the aggregate over held-out embodiments
   (``overall``) and per group its protocol, table, commands, plots and seeds so far, then the
-  reference scores;
+  label studies' figures (``LABEL_FIGURES``) and the reference scores;
 * ``scores_csv``: the raw matrix, one row per (method, config, embodiment, seed), with each
   run's normalised final score and sample efficiency (``CSV_COLUMNS``).
 
@@ -101,6 +101,23 @@ REFERENCES: Final = (
     "above give the commands). A final score R normalises as `100 (R - R_random) / (R_gt - R_random)` with "
     "these means, which `mqme_bench.references.reference_scores(embodiment, config).normalize(R)` holds to the "
     "last digit (a test keeps them equal); 100 is ground-truth SAC, not a ceiling."
+)
+
+
+LABEL_FIGURES: Final = {
+    "budget": "Kendall's tau against the number of preference pairs",
+    "teacher": "Kendall's tau of X-RLHF under each teacher",
+}
+"""The label studies' figures (``label-study/<name>.png`` beside ``submissions/``), by name: their alt text."""
+
+LABEL_STUDIES: Final = (
+    "How a preference reward's quality depends on how many labels it gets and on who gives them: Kendall's tau "
+    "on held-out MediumStick's 400 test demos (quick config, seeds 0-4, the reward stage alone) of X-RLHF and "
+    "XPrefs at 250 to 5,000 preference pairs, and of X-RLHF at 5,000 pairs labelled by B-Pref's synthetic "
+    "teachers (oracle; stochastic, beta 1 and 10; a 10 % mistake rate; myopic, gamma 0.9; ties below an equal "
+    "margin of 0.05). Drawn by `python scripts/label_study.py --plot` from the cells in `label-study/`; the "
+    'table: `docs/methods.md`, section "Label budget and teacher noise". What a fifth of the labels costs in '
+    "policy score is the `xrlhf_1k` row of held-out MediumStick."
 )
 
 
@@ -230,7 +247,8 @@ def _overall_markdown(ov: overall.Overall) -> list[str]:
     return lines + _claims_markdown(ov)
 
 
-def readme(groups: Sequence[Group], overalls: Sequence[overall.Overall]) -> str:
+def readme(groups: Sequence[Group], overalls: Sequence[overall.Overall], figures: Sequence[str] = ()) -> str:
+    """The leaderboard's ``README.md``; ``figures``: the ``LABEL_FIGURES`` present in ``label-study/``."""
     lines = [
         "# mqme-bench leaderboard",
         "",
@@ -274,6 +292,10 @@ def readme(groups: Sequence[Group], overalls: Sequence[overall.Overall]) -> str:
             lines += ["**Seeds so far** (not ranked until 5 seeds are in):", ""]
             lines += [f"- {markdown_code(r.method)}: {markdown_text(so_far(r))}" for r in group.in_progress]
             lines.append("")
+    if figures:
+        lines += ["## Label budget and teacher noise", "", LABEL_STUDIES, ""]
+        for name in figures:
+            lines += [f"![{LABEL_FIGURES[name]}](label-study/{name}.png)", ""]
     references = reference_cells(groups)
     if references:
         lines += ["## Reference scores", "", REFERENCES, "", *_markdown_table(references), ""]
