@@ -45,9 +45,10 @@ fi
 # Both hold every method file byte for byte as the MediumStick submissions' (879001f began the reward stages),
 # plus gt_dense_sac.py, xrlhf_robust.py (frozen from 443af99 on), label_study.py and ablation.py. RUN_COMMIT
 # moved from 443af99 to b217c73 (algorithms/ unchanged between them) for the leaderboard's claims section and
-# the xrlhf_robust_no_restyle method spec.
+# the xrlhf_robust_no_restyle method spec, then to d73982b (algorithms/ unchanged) for the leaderboard builder
+# that shows the label studies' figures: every cell's rebuilt leaderboard is then what CI builds.
 REWARDS_COMMIT=${REWARDS_COMMIT:-443af998058e43667991a0cc330facd698268a7c}
-RUN_COMMIT=${RUN_COMMIT:-b217c73a71610f08b324a6d3806dd00ba8db4826}
+RUN_COMMIT=${RUN_COMMIT:-d73982ba100d023a279a76686428c775384bd080}
 PYTHON=${PYTHON:-python}
 if [ "${1:-}" = rewards ]; then
   GRID_COMMIT=$REWARDS_COMMIT WT=${GRID_WORKTREE:-$(dirname "$MAIN")/mqme-grid-worktree}
@@ -58,8 +59,16 @@ if [ ! -d "$WT" ]; then
   git -C "$MAIN" worktree prune  # a worktree folder removed since is no longer registered
   git -C "$MAIN" worktree add --detach "$WT" "$GRID_COMMIT"
 fi
-[ "$(git -C "$WT" rev-parse HEAD)" = "$(git -C "$MAIN" rev-parse "$GRID_COMMIT")" ] \
-  || { echo "$WT is not at $GRID_COMMIT" >&2; exit 1; }
+if [ "$(git -C "$WT" rev-parse HEAD)" != "$(git -C "$MAIN" rev-parse "$GRID_COMMIT")" ]; then
+  # A worktree left at an earlier commit moves on only if no method file differs (the seeds of one submission
+  # come from one file) and nothing tracked is changed there; its untracked run folders (checkpoints) stay.
+  git -C "$WT" diff --quiet HEAD "$GRID_COMMIT" -- algorithms/ \
+    || { echo "$WT is not at $GRID_COMMIT, and its method files differ from that commit's" >&2; exit 1; }
+  [ -z "$(git -C "$WT" status --porcelain --untracked-files=no)" ] \
+    || { echo "$WT has changed tracked files: not moved to $GRID_COMMIT" >&2; exit 1; }
+  echo "moving $WT from $(git -C "$WT" rev-parse --short HEAD) to $GRID_COMMIT (the same method files)"
+  git -C "$WT" checkout -q --detach "$GRID_COMMIT"
+fi
 WT_SCRIPTS=$WT/scripts  # the worktree's own scripts: in leaderboard/ at commits before scripts/ held them
 [ -d "$WT_SCRIPTS" ] || WT_SCRIPTS=$WT/leaderboard
 export WT WT_SCRIPTS MAIN PYTHONPATH=$WT MQME_GRID_ROOT=$MAIN/leaderboard/results
