@@ -70,33 +70,41 @@ document.querySelectorAll("td.cmd").forEach(function (td) {
   });
   cells.push({broken: broken, lines: tops.size, pieces: pieces.length});
 });
+var overflow = Array.from(document.querySelectorAll("div.wide")).map(function (d) {
+  return d.scrollWidth - d.clientWidth;
+});
 document.body.setAttribute("data-commands", JSON.stringify(cells));
+document.body.setAttribute("data-overflow", JSON.stringify(overflow));
 </script>
 """
 
 
-def _command_layout(page: Path, tmp_path: Path, width: int) -> list[dict]:
-    """How the page lays out its command cells at ``width`` px: per cell, flags broken across lines and lines."""
+def _command_layout(page: Path, tmp_path: Path, width: int) -> tuple[list[dict], list[int]]:
+    """How the page lays out at ``width`` px: per command cell, flags broken across lines and lines; per wide
+    table, how many px it is wider than the page (0 when it fits)."""
     probe = tmp_path / f"probe-{page.parent.name}.html"
     probe.write_text(page.read_text().replace("</body>", _MEASURE_COMMANDS + "</body>"))
     dom = _chromium("--dump-dom", f"--window-size={width},2000", probe.resolve().as_uri())
     assert dom.returncode == 0, dom.stderr
     found = re.search(r'data-commands="([^"]*)"', dom.stdout)
-    assert found, "the measuring script did not run"
-    return json.loads(html.unescape(found.group(1)))
+    overflow = re.search(r'data-overflow="([^"]*)"', dom.stdout)
+    assert found and overflow, "the measuring script did not run"
+    return json.loads(html.unescape(found.group(1))), json.loads(html.unescape(overflow.group(1)))
 
 
 def test_commands_wrap_between_arguments_never_inside_a_flag(tiny_board, tmp_path):
     build.build(tiny_board, tmp_path / "out")  # its commands carry a dozen --protocol flags each
     for width in (800, 1280):
-        cells = _command_layout(tmp_path / "out" / "index.html", tmp_path, width)
+        cells, _ = _command_layout(tmp_path / "out" / "index.html", tmp_path, width)
         assert cells and all(c["pieces"] > 10 for c in cells)
         assert all(c["broken"] == 0 for c in cells), cells  # "--protocol.total-steps 100" stays on one line
 
 
-def test_the_committed_pages_commands_take_two_lines_on_a_wide_screen_and_three_on_a_laptop(tmp_path):
+def test_the_committed_pages_tables_fit_a_wide_screen_where_commands_take_two_lines_and_three_on_a_laptop(tmp_path):
     committed = Path(__file__).resolve().parent.parent / "leaderboard" / "index.html"
     for width, most in ((1600, 2), (1280, 3)):
-        cells = _command_layout(committed, tmp_path, width)
+        cells, overflow = _command_layout(committed, tmp_path, width)
         assert len(cells) >= 15
         assert all(c["broken"] == 0 and c["lines"] <= most for c in cells), (width, cells)
+        if width == 1600:
+            assert overflow and max(overflow) <= 0, overflow  # no table scrolls sideways

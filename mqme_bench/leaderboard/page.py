@@ -145,10 +145,11 @@ def index_html(
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8"><title>mqme-bench leaderboard</title>',
         "<style>body{font-family:sans-serif;max-width:1500px;margin:2em auto;padding:0 1em;color:#222}"
-        "table{border-collapse:collapse;font-size:13px;margin:1em 0}th,td{border:1px solid #ccc;padding:4px 6px}"
+        "table{border-collapse:collapse;font-size:13px;margin:1em 0}th,td{border:1px solid #ccc;padding:4px}"
         "div.wide{overflow-x:auto}td span{white-space:nowrap}td.cmd{min-width:46em}td.cmd code{font-size:12px}"
         "th{background:#eee}table.board th{cursor:pointer;user-select:none}td.num{text-align:right}"
-        "img{max-width:100%;border:1px solid #ddd;margin:.5em 0}code{background:#f4f4f4}</style></head><body>",
+        "img{max-width:100%;border:1px solid #ddd;margin:.5em 0;vertical-align:top}code{background:#f4f4f4}"
+        "</style></head><body>",
         "<h1>mqme-bench leaderboard</h1>",
         "<p>Final <code>eval_score</code> of SAC trained on the held-out embodiment with each method's reward, "
         f"over {SEEDS} seeds. IQM with a 95&nbsp;% stratified-bootstrap interval; normalised: 0 is the random "
