@@ -5,7 +5,9 @@ Held-out MediumStick, quick config, seeds 0-4, scored by the benchmark's own fil
 * the reward (``leaderboard/results/xrlhf_robust/mediumstick/quick/seed<k>/``): Kendall's tau
   on the clean, recoloured and near-miss test demos (``reward.json``, ``stress.json``) and the
   reward-learning wall time per seed, judged on the fastest seed: other processes on a shared
-  machine only add time, so the minimum is the measure of the method (as benchmarks take it);
+  machine only add time, so the minimum is the measure of the method (as benchmarks take it); beside
+  it, the range over the same file's cells holding out the other three embodiments (the grid ran
+  those two at a time, one per core);
 * the policy (``leaderboard/scores.csv``, built from the submissions): the normalised final
   score, with a 95 % bootstrap interval of its mean over seeds (``stats.bootstrap_ci``), and
   the normalised sample efficiency (the mean of a run's evaluation curve);
@@ -41,17 +43,18 @@ ROOT: Final = Path(__file__).resolve().parent.parent
 METHOD: Final = "xrlhf_robust"
 ABLATION: Final = ("no-restyle", "xrlhf_robust_no_restyle")  # (the ablation's variant, its RL row)
 HELD_OUT: Final = "mediumstick"
+OTHER_HELD_OUT: Final = ("gripper", "shortstick", "longstick")
 CONFIG: Final = "quick"
 SEEDS: Final = range(5)
 RUNS_IN_AGGREGATE: Final = 20  # 4 held-out embodiments x 5 seeds
 
 
-def _reward_numbers(results: Path, method: str) -> dict[str, list[float]]:
-    """Each reward number of ``method``'s cells under ``results``, over the seeds whose reward and stress
-    metrics are both in."""
+def _reward_numbers(results: Path, method: str, held_out: str = HELD_OUT) -> dict[str, list[float]]:
+    """Each reward number of ``method``'s cells holding out ``held_out`` under ``results``, over the seeds
+    whose reward and stress metrics are both in."""
     out: dict[str, list[float]] = defaultdict(list)
     for seed in SEEDS:
-        cell = RunKey(method, HELD_OUT, CONFIG, seed).results_dir(results)
+        cell = RunKey(method, held_out, CONFIG, seed).results_dir(results)
         if not ((cell / "reward.json").is_file() and (cell / "stress.json").is_file()):
             continue
         result = read_result(cell / "reward.json")
@@ -89,6 +92,7 @@ def table(results: Path, scores_csv: Path, ablation: Path) -> str:
     variant, variant_row = ABLATION
     columns = [_measured(_reward_numbers(results, METHOD), rows, METHOD),
                _measured(_reward_numbers(ablation, variant), rows, variant_row)]  # fmt: skip
+    columns[0][MINUTES_ROW] = _with_other_embodiments(columns[0][MINUTES_ROW], results)
     columns[0].append(_aggregate(rows))
     columns[1].append(("MediumStick only", "–"))
     lines = [f"| target | defaults (`{METHOD}`) | met | `--restyle 0` (`{variant_row}`) | met |",
@@ -107,6 +111,19 @@ TARGETS: Final = (
     "RL: normalised sample efficiency >= 200",
     "ranks first by IQM over all four held-out embodiments",
 )
+
+
+MINUTES_ROW: Final = TARGETS.index("reward learning <= 5 min per seed (the fastest seed)")
+
+
+def _with_other_embodiments(cell: tuple[str, str], results: Path) -> tuple[str, str]:
+    """The reward-time cell with the range of the method's cells on the other held-out embodiments beside it."""
+    minutes = [m for emb in OTHER_HELD_OUT for m in _reward_numbers(results, METHOD, emb)["minutes"]]
+    if not minutes:
+        return cell
+    measured, met = cell
+    others = f"holding out the other embodiments {min(minutes):.1f}-{max(minutes):.1f} min ({len(minutes)} seeds)"
+    return f"{measured}; {others}", met
 
 
 def _measured(reward: dict[str, list[float]], rows: list[dict[str, str]], rl_method: str) -> list[tuple[str, str]]:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import csv
+import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -73,3 +75,27 @@ def test_the_ablation_column_reads_its_own_rl_row_and_has_no_aggregate(targets, 
     assert ablation[rl] == ["131.0 [131.0, 131.0] (5 seeds)", "yes"]
     assert ablation["ranks first by IQM over all four held-out embodiments"] == ["MediumStick only", "–"]
     assert ablation["recoloured tau >= 0.85"] == ["–", "not yet (0 of 5 seeds)"]  # no ablation cells here
+
+
+def test_reward_time_is_judged_on_the_fastest_mediumstick_seed_with_the_other_held_out_cells_beside_it(
+    targets, tmp_path
+):
+    committed = ROOT / "leaderboard" / "results" / "xrlhf_robust"
+    shutil.copytree(committed, tmp_path / "results" / "xrlhf_robust")
+
+    def minutes_of(emb: str) -> list[float]:
+        cells = [committed / emb / "quick" / f"seed{k}" / "reward.json" for k in range(5)]
+        return [json.loads(cell.read_text())["reward"]["learning_wall_time_s"] / 60 for cell in cells]
+
+    minutes = {emb: minutes_of(emb) for emb in ("gripper", "shortstick", "mediumstick", "longstick")}
+    target = "reward learning <= 5 min per seed (the fastest seed)"
+    scores = write_scores(tmp_path / "s.csv", {})
+    measured, met = rows_of(targets.table(tmp_path / "results", scores, tmp_path / "ablation"))[target]
+    others = [m for emb in ("gripper", "shortstick", "longstick") for m in minutes[emb]]
+    assert measured.startswith(f"fastest {min(minutes['mediumstick']):.1f} min, ")
+    assert measured.endswith(f"holding out the other embodiments {min(others):.1f}-{max(others):.1f} min (15 seeds)")
+    assert met == ("yes" if min(minutes["mediumstick"]) <= 5.0 else "no")  # the verdict reads MediumStick alone
+
+    shutil.rmtree(tmp_path / "results" / "xrlhf_robust" / "mediumstick")
+    measured, met = rows_of(targets.table(tmp_path / "results", scores, tmp_path / "ablation"))[target]
+    assert measured.startswith("–; holding out the other embodiments") and met == "not yet"
