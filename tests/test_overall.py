@@ -42,11 +42,25 @@ def test_the_table_ranks_complete_methods_by_iqm_with_their_labels_and_tau():
     assert overall.overall(board(), "paper") is None
 
 
-def test_a_method_missing_an_embodiment_is_listed_so_far_not_ranked():
-    ov = overall.overall(board(partial=True), "quick")
+def test_a_method_missing_runs_is_listed_so_far_with_its_mean_on_each_embodiment_not_ranked():
+    rows = [r for r in board(partial=True) if not (r.method == "half" and r.embodiment == "shortstick")]
+    rows.append(row("half", "shortstick", [0.1, 0.12]))  # two seeds in: 50 and 60 against gt 0.2
+    ov = overall.overall(rows, "quick")
     assert "half" not in [c["method"] for c in overall.cells(ov)]
-    [(method, line)] = overall.so_far(ov)
-    assert method == "half" and line.startswith("15 of 20 runs (held-out gripper, shortstick, mediumstick)")
+    [cells] = overall.so_far(ov)
+    # half's seeds score 0.1 + 0.001 s against gt 0.2 (gripper) and 0.2 + 0.001 s against gt 0.4 (mediumstick)
+    assert cells == {"method": "half", "runs": "12 of 20", "held-out gripper": "51.0 (5)",
+                     "held-out shortstick": "55.0 (2)", "held-out mediumstick": "50.5 (5)", "held-out longstick": "–",
+                     "IQM so far": cells["IQM so far"]}  # fmt: skip
+    pooled = [50.0 + 0.5 * s for s in range(5)] + [50.0, 60.0] + [50.0 + 0.25 * s for s in range(5)]
+    assert cells["IQM so far"] == f"{np.mean(sorted(pooled)[3:9]):.1f}"  # the middle half of the 12 runs
+
+
+def test_runs_without_their_embodiments_reference_rows_are_counted_but_not_normalised():
+    rows = [r for r in board() if not (r.embodiment == "longstick" and r.method == "gt_sac")]
+    good = next(c for c in overall.so_far(overall.overall(rows, "quick")) if c["method"] == "good")
+    assert good["runs"] == "20 of 20" and good["held-out gripper"] == "120.0 (5)"
+    assert good["held-out longstick"] == "not normalised" and good["IQM so far"] == "120.0"
 
 
 def test_the_reading_says_which_orderings_the_intervals_support():

@@ -28,6 +28,11 @@ if TYPE_CHECKING:
 HELD_OUT: Final = tuple(EMBODIMENTS)
 SEED_RANGE: Final = tuple(range(SEEDS))
 PLOTS: Final = ("improvement", "profile")
+SO_FAR_NOTE: Final = (
+    "not ranked until all 20 are in: the mean normalised final score on each held-out embodiment "
+    "over the seeds in so far, their count in brackets"
+)
+"""What the README and the page say after "Runs so far" (above ``so_far``'s table)."""
 
 
 @dataclass(frozen=True)
@@ -106,18 +111,27 @@ def cells(ov: Overall) -> list[dict[str, str]]:
     return out
 
 
-def so_far(ov: Overall) -> list[tuple[str, str]]:
-    """``(method, line)`` of every method missing runs: how many it has and its IQM over them so far."""
+def so_far(ov: Overall) -> list[dict[str, str]]:
+    """The cells, by column header, of every method missing runs: its runs in, its mean normalised final score on
+    each held-out embodiment over the seeds in there (their count in brackets), and the IQM over all its runs.
+
+    The per-embodiment means are what compare across methods while the grid fills: the pooled IQM weighs each
+    embodiment by the seeds it has so far. Runs on an embodiment without complete reference rows are counted
+    in ``runs`` and shown as ``"not normalised"``.
+    """
     total = len(HELD_OUT) * len(SEED_RANGE)
-    lines = []
+    out = []
     for m in ov.unranked:
-        line = f"{m.present} of {total} runs (held-out {', '.join(m.embodiments) or 'none'})"
-        if m.runs < m.present:
-            line += f"; {m.present - m.runs} on held-out embodiments without complete reference rows, not normalised"
-        if m.final is not None:
-            line += f"; IQM of the normalised final score so far {m.final.iqm:.1f}"
-        lines.append((m.method, line))
-    return lines
+        cells = {"method": m.method, "runs": f"{m.present} of {total}"}
+        seeds_in = (~np.isnan(m.matrix_final)).sum(axis=0)
+        for j, emb in enumerate(HELD_OUT):
+            if seeds_in[j]:
+                cells[f"held-out {emb}"] = f"{np.nanmean(m.matrix_final[:, j]):.1f} ({seeds_in[j]})"
+            else:
+                cells[f"held-out {emb}"] = "not normalised" if emb in m.embodiments else "–"
+        cells["IQM so far"] = "–" if m.final is None else f"{m.final.iqm:.1f}"
+        out.append(cells)
+    return out
 
 
 def reading(ov: Overall) -> list[str]:

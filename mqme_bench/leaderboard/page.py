@@ -114,9 +114,8 @@ def _overall_html(ov: overall.Overall, plots: dict[str, bytes]) -> list[str]:
                 parts.append(f'<img alt="{esc(kind)} plot" src="data:image/png;base64,{data}">')
     missing = overall.so_far(ov)
     if missing:
-        parts.append("<p><b>Runs so far</b> (not ranked until all 20 are in):</p><ul>")
-        parts += [f"<li><code>{esc(method)}</code>: {esc(line)}</li>" for method, line in missing]
-        parts.append("</ul>")
+        parts.append(f"<p><b>Runs so far</b> ({esc(overall.SO_FAR_NOTE)}):</p>")
+        parts += _html_table(f"{ov.key}__so_far", missing)
     return parts + _claims_html(ov)
 
 

@@ -241,9 +241,7 @@ def _overall_markdown(ov: overall.Overall) -> list[str]:
             lines += [f"![{kind}](plots/{ov.key}__{kind}.png)", ""]
     missing = overall.so_far(ov)
     if missing:
-        lines += ["**Runs so far** (not ranked until all 20 are in):", ""]
-        lines += [f"- {markdown_code(method)}: {markdown_text(line)}" for method, line in missing]
-        lines.append("")
+        lines += [f"**Runs so far** ({overall.SO_FAR_NOTE}):", "", *_markdown_table(missing), ""]
     return lines + _claims_markdown(ov)
 
 
