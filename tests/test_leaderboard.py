@@ -212,9 +212,13 @@ def test_the_build_is_deterministic_and_normalises_against_its_own_reference_row
 
 
 def _table(readme: Path) -> dict[str, dict[str, str]]:
-    """The first table of methods in a built README: method -> column header -> cell."""
+    """The first held-out embodiment's table of methods in a built README: method -> column header -> cell.
+
+    (The aggregate's tables come before it: on a board holding out one embodiment, its runs-so-far table.)
+    """
     text = readme.read_text().splitlines()
-    start = next(i for i, line in enumerate(text) if line.startswith("| method |"))
+    group = next(i for i, line in enumerate(text) if line.startswith("## Held-out "))
+    start = next(i for i, line in enumerate(text) if i > group and line.startswith("| method |"))
     lines = [line for line in itertools.takewhile(lambda x: x.startswith("|"), text[start:]) if line.startswith("| ")]
     headers = [c.strip() for c in lines[0].strip("|").split("|")]
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in lines[1:]]
@@ -244,9 +248,9 @@ def test_an_incomplete_submission_is_listed_with_its_seeds_so_far_not_ranked(tin
     shutil.copytree(tiny_board, board)
     _four_seeds(board / f"xrlhf__{HELD_OUT}__quick-custom")
     build.build(board, tmp_path / "out")
-    readme = (tmp_path / "out" / "README.md").read_text()
-    assert "**Seeds so far**" in readme and "- `xrlhf`: seeds 0, 1, 2, 3 (4 of 5); final eval_score" in readme
-    assert not any(line.startswith("| xrlhf ") for line in readme.splitlines())
+    group = (tmp_path / "out" / "README.md").read_text().split(f"## Held-out {HELD_OUT}")[1]  # not the aggregate's
+    assert "**Seeds so far**" in group and "- `xrlhf`: seeds 0, 1, 2, 3 (4 of 5); final eval_score" in group
+    assert not any(line.startswith("| xrlhf ") for line in group.splitlines())
 
 
 def test_a_single_seed_so_far_is_shown_without_a_standard_error(tiny_board, tmp_path):

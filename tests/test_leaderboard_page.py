@@ -38,7 +38,9 @@ def test_the_page_shows_the_table_and_the_plots_without_a_network(tiny_board, tm
 
     dom = _chromium("--dump-dom", page.as_uri())
     assert dom.returncode == 0, dom.stderr
-    assert dom.stdout.count('<table class="board"') == 1 and dom.stdout.count("<tr>") >= 4
+    # the held-out embodiment's table, and the aggregate's runs so far (the tiny board holds out one embodiment)
+    assert dom.stdout.count('<table class="board"') == 2 and dom.stdout.count("<tr>") >= 4
+    assert dom.stdout.count('<table class="board" id="quick-custom__all__so_far">') == 1
     assert dom.stdout.count('src="data:image/png;base64,') == len(plots.PLOT_KINDS)
     assert dom.stdout.count('<table id="references">') == 1  # the random and ground-truth scores
 
@@ -100,11 +102,10 @@ def test_commands_wrap_between_arguments_never_inside_a_flag(tiny_board, tmp_pat
         assert all(c["broken"] == 0 for c in cells), cells  # "--protocol.total-steps 100" stays on one line
 
 
-def test_the_committed_pages_tables_fit_a_wide_screen_where_commands_take_two_lines_and_three_on_a_laptop(tmp_path):
+def test_the_committed_pages_tables_fit_a_wide_screen_and_a_laptop_with_commands_on_two_lines_and_three(tmp_path):
     committed = Path(__file__).resolve().parent.parent / "leaderboard" / "index.html"
     for width, most in ((1600, 2), (1280, 3)):
         cells, overflow = _command_layout(committed, tmp_path, width)
         assert len(cells) >= 15
         assert all(c["broken"] == 0 and c["lines"] <= most for c in cells), (width, cells)
-        if width == 1600:
-            assert overflow and max(overflow) <= 0, overflow  # no table scrolls sideways
+        assert overflow and max(overflow) <= 0, (width, overflow)  # no table scrolls sideways
