@@ -47,10 +47,11 @@ fi
 # moved from 443af99 to b217c73 (algorithms/ unchanged between them) for the leaderboard's claims section and
 # the xrlhf_robust_no_restyle method spec, then to d73982b (algorithms/ unchanged) for the leaderboard builder
 # that shows the label studies' figures, then to 57d9356 (algorithms/ unchanged) for the page whose tables fit
-# the screen, then to e4fd45b (algorithms/ unchanged) for the runs-so-far table: every cell's rebuilt leaderboard is
+# the screen, then to e4fd45b and 9527bf1 (algorithms/ unchanged) for the runs-so-far table and a page that fits a
+# laptop: every cell's rebuilt leaderboard is
 # then what CI builds.
 REWARDS_COMMIT=${REWARDS_COMMIT:-443af998058e43667991a0cc330facd698268a7c}
-RUN_COMMIT=${RUN_COMMIT:-e4fd45b0377fe23f101aebfb208b9faaf039863d}
+RUN_COMMIT=${RUN_COMMIT:-9527bf1d5809b281d4419fb22d89628d1eacda04}
 PYTHON=${PYTHON:-python}
 if [ "${1:-}" = rewards ]; then
   GRID_COMMIT=$REWARDS_COMMIT WT=${GRID_WORKTREE:-$(dirname "$MAIN")/mqme-grid-worktree}
