@@ -46,12 +46,16 @@ def test_the_grid_runs_method_by_method_and_reads_its_arguments():
             call(bad)
 
 
-def test_a_dry_run_lists_the_grid_with_what_is_filed():
+def test_a_dry_run_lists_the_grid_with_what_is_filed(tmp_path):
+    # one committed submission, copied: what is filed does not move as the grid fills the committed folder
+    shutil.copytree(ROOT / "leaderboard" / "submissions" / "random__mediumstick__quick",
+                    tmp_path / "random__mediumstick__quick")  # fmt: skip
     done = subprocess.run(["mqme-bench", "sweep", "--methods", "random,xrlhf", "--seeds", "0-1", "--holdout", "all",
-                           "--submissions", str(ROOT / "leaderboard" / "submissions"), "--dry-run"],
+                           "--submissions", str(tmp_path), "--dry-run"],
                           capture_output=True, text=True, cwd=ROOT)  # fmt: skip
     lines = done.stdout.splitlines()
     assert done.returncode == 0 and len(lines) == 2 * 2 * 4
+    assert sum(line.startswith("filed ") for line in lines) == 2  # random on held-out mediumstick, seeds 0 and 1
     assert (
         "filed   random__mediumstick__quick__seed0: python algorithms/random_policy.py --config quick --embodiment "
         "mediumstick --seed 0" in lines
