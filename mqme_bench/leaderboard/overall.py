@@ -122,15 +122,15 @@ def so_far(ov: Overall) -> list[dict[str, str]]:
     total = len(HELD_OUT) * len(SEED_RANGE)
     out = []
     for m in ov.unranked:
-        cells = {"method": m.method, "runs": f"{m.present} of {total}"}
+        line = {"method": m.method, "runs": f"{m.present} of {total}"}
         seeds_in = (~np.isnan(m.matrix_final)).sum(axis=0)
         for j, emb in enumerate(HELD_OUT):
             if seeds_in[j]:
-                cells[f"held-out {emb}"] = f"{np.nanmean(m.matrix_final[:, j]):.1f} ({seeds_in[j]})"
+                line[f"held-out {emb}"] = f"{np.nanmean(m.matrix_final[:, j]):.1f} ({seeds_in[j]})"
             else:
-                cells[f"held-out {emb}"] = "not normalised" if emb in m.embodiments else "–"
-        cells["IQM so far"] = "–" if m.final is None else f"{m.final.iqm:.1f}"
-        out.append(cells)
+                line[f"held-out {emb}"] = "not normalised" if emb in m.embodiments else "–"
+        line["IQM so far"] = "–" if m.final is None else f"{m.final.iqm:.1f}"
+        out.append(line)
     return out
 
 
