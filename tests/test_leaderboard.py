@@ -240,7 +240,9 @@ def test_scores_are_normalised_against_the_groups_random_and_ground_truth_rows(t
     assert rows["xrlhf"]["IQM [95 % CI]"].startswith("0.300 [")
     # the reference scores: SE = sd (ddof 1) / sqrt(5) = 0.0447 / 2.236 and 0.0707 / 2.236
     readme = (tmp_path / "out" / "README.md").read_text()
-    assert f"| quick-custom | {HELD_OUT} | 0.020 ± 0.020 | 0.500 ± 0.032 |" in readme.split("## Reference scores")[1]
+    # the last column: a perfect policy (eval_score 1) on the same scale, 100 (1 - 0.02) / (0.5 - 0.02)
+    references = readme.split("## Reference scores")[1]
+    assert f"| quick-custom | {HELD_OUT} | 0.020 ± 0.020 | 0.500 ± 0.032 | 204.2 |" in references
 
 
 def test_an_incomplete_submission_is_listed_with_its_seeds_so_far_not_ranked(tiny_board, tmp_path):

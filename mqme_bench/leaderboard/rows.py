@@ -110,9 +110,13 @@ class Group:
 
     def normalized(self, row: Row) -> float | None:
         """The row's mean final score on the normalised scale; None without both (distinct) references."""
+        return self.normalized_value(float(np.mean(row.finals)))
+
+    def normalized_value(self, final: float) -> float | None:
+        """A final ``eval_score`` on the normalised scale; None without both (distinct) references."""
         if self.random is None or self.oracle is None or self.random == self.oracle:
             return None
-        return normalized_score(float(np.mean(row.finals)), self.random, self.oracle)
+        return normalized_score(final, self.random, self.oracle)
 
 
 def load_rows(root: str | os.PathLike = SUBMISSIONS_DIR, rescore: bool = False) -> list[Row]:

@@ -80,7 +80,9 @@ def table_cells(group: Group, row: Row) -> dict[str, str]:
 def reference_cells(groups: Sequence[Group]) -> list[dict[str, str]]:
     """The 0 and 100 of each group's normalised score: its complete random and ``gt_sac`` rows' final scores.
 
-    One row per group that has either, by column header; a missing reference is ``"–"``.
+    One row per group that has either, by column header; a missing reference is ``"–"``. The last column is the
+    normalised score of an ``eval_score`` of 1 (every block in at the end of every evaluation episode): the most
+    any policy can score there.
     """
     out = []
     for group in groups:
@@ -91,6 +93,7 @@ def reference_cells(groups: Sequence[Group]) -> list[dict[str, str]]:
                 "held-out": group.embodiment,
                 "random policy (mean ± SE)": _pm(refs["random"].finals) if "random" in refs else "–",
                 "ground-truth SAC (mean ± SE)": _pm(refs["gt_sac"].finals) if "gt_sac" in refs else "–",
+                "every block in, normalised": _num(group.normalized_value(1.0), 1),
             })  # fmt: skip
     return out
 
@@ -100,7 +103,10 @@ REFERENCES: Final = (
     f"`eval_score` of the random policy and of SAC on the ground-truth reward, over {SEEDS} seeds (their rows "
     "above give the commands). A final score R normalises as `100 (R - R_random) / (R_gt - R_random)` with "
     "these means, which `mqme_bench.references.reference_scores(embodiment, config).normalize(R)` holds to the "
-    "last digit (a test keeps them equal); 100 is ground-truth SAC, not a ceiling."
+    "last digit (a test keeps them equal); 100 is ground-truth SAC, not a ceiling. The ceiling is the last column: "
+    "the normalised score of a policy with every block in at the end of every evaluation episode. Where ground-truth "
+    "SAC ends close to it, the final score leaves a better reward little room above 100, and the sample efficiency "
+    "(the curve's mean) separates rewards better."
 )
 
 
