@@ -50,7 +50,7 @@ fi
 # the screen, then to e4fd45b and 9527bf1 (algorithms/ unchanged) for the runs-so-far table and a page that fits a
 # laptop: every cell's rebuilt leaderboard is then what CI builds.
 REWARDS_COMMIT=${REWARDS_COMMIT:-443af998058e43667991a0cc330facd698268a7c}
-RUN_COMMIT=${RUN_COMMIT:-9527bf1d5809b281d4419fb22d89628d1eacda04}
+RUN_COMMIT=${RUN_COMMIT:-962b0bb152d57e0b263b31c0cbdaa9e07962aa45}
 PYTHON=${PYTHON:-python}
 if [ "${1:-}" = rewards ]; then
   GRID_COMMIT=$REWARDS_COMMIT WT=${GRID_WORKTREE:-$(dirname "$MAIN")/mqme-grid-worktree}
