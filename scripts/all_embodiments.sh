@@ -48,7 +48,8 @@ fi
 # the xrlhf_robust_no_restyle method spec, then to d73982b (algorithms/ unchanged) for the leaderboard builder
 # that shows the label studies' figures, then to 57d9356 (algorithms/ unchanged) for the page whose tables fit
 # the screen, then to e4fd45b and 9527bf1 (algorithms/ unchanged) for the runs-so-far table and a page that fits a
-# laptop: every cell's rebuilt leaderboard is then what CI builds.
+# laptop, then to 962b0bb (algorithms/ unchanged) for each embodiment's ceiling in the reference scores: every
+# cell's rebuilt leaderboard is then what CI builds.
 REWARDS_COMMIT=${REWARDS_COMMIT:-443af998058e43667991a0cc330facd698268a7c}
 RUN_COMMIT=${RUN_COMMIT:-962b0bb152d57e0b263b31c0cbdaa9e07962aa45}
 PYTHON=${PYTHON:-python}
