@@ -14,12 +14,12 @@
 #   scripts/all_embodiments.sh stop      # stop every running phase; the cells in flight are removed
 #
 # Resumable: rerun it and finished cells are skipped, killed RL runs resume from their checkpoints.
-# Every finished cell is committed on its own (results, stress metrics, submissions and the
-# rebuilt leaderboard). The cells run from a worktree of one fixed commit, so that work committed
-# to this checkout while the grid runs never changes the code it reads: the seeds of one
-# submission come from one method file. The reward stages run from $REWARDS_COMMIT (where they
-# began); the RL stages and the extra rows from $RUN_COMMIT, whose leaderboard builder is the
-# checkout's, so that each cell's rebuilt leaderboard is what CI's build makes (rebuild with
+# Every finished cell is committed on its own: its results, stress metrics or submission, the rebuilt
+# leaderboard and the docs built from them, so that every commit is one CI rebuilds byte for byte. The
+# cells run from a worktree of one fixed commit, so that work committed to this checkout while the grid
+# runs never changes the code it reads: the seeds of one submission come from one method file. The
+# reward stages run from $REWARDS_COMMIT (where they began); the RL stages and the extra rows from
+# $RUN_COMMIT, whose leaderboard builder is the checkout's, so that each cell's rebuilt leaderboard is what CI's build makes (rebuild with
 # `mqme-bench leaderboard build` after changing the builder). Results do not depend on which:
 # tests/test_golden.py pins the numbers. Two cells at a time (one per core), each one thread.
 set -euo pipefail
@@ -90,16 +90,61 @@ rewards_cell() {  # seed, held-out embodiment, method: the reward stage, its str
     --seed "$1" --commit
   flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables
 }
-readme_tables() {  # the README's reward tables and the label-study figures follow each cell: tests hold them to
-  # the committed results
+refresh_docs() {  # the README's tables, docs/methods.md and the label-study figures, from the committed results
   PYTHONPATH=$MAIN "$PYTHON" "$MAIN/scripts/reward_table.py" --readme "$MAIN/README.md" >/dev/null  # the checkout's code
   PYTHONPATH=$MAIN "$PYTHON" "$MAIN/scripts/label_study.py" --plot >/dev/null
-  git -C "$MAIN" commit -q --only -m "README, docs/methods.md: the reward tables with the grid's newest cells" \
-    -- README.md docs/methods.md leaderboard/label-study/budget.png leaderboard/label-study/teacher.png \
-    >/dev/null 2>&1 || true
 }
-export -f rewards_cell readme_tables
-export PYTHON
+DOCS="README.md docs/methods.md leaderboard/label-study/budget.png leaderboard/label-study/teacher.png"
+readme_tables() {  # the docs follow each reward cell: tests hold them to the committed results
+  refresh_docs
+  git -C "$MAIN" commit -q --only -m "README, docs/methods.md: the reward tables with the grid's newest cells" \
+    -- $DOCS >/dev/null 2>&1 || true
+}
+sac_cell() {  # seed, held-out embodiment, method: one SAC run (its reward from $REUSE_REWARDS if set), filed
+  # The sweep files the run in a staging folder of the worktree; file_sac_cell then moves it into the
+  # submissions, rebuilds the leaderboard and the docs and commits them together, holding the docs' lock,
+  # so that every commit's leaderboard and README are what CI rebuilds from that commit's submissions
+  # (the other core's run, filed meanwhile, waits in its own staging folder).
+  local name="$3__$2__quick" stage="$WT/staging/$3__$2__quick__seed$1"
+  if [ ! -f "$MAIN/leaderboard/submissions/$name/seed$1/result.json" ]; then  # else moved, not yet committed
+    mkdir -p "$stage/$name"
+    [ ! -f "$MAIN/leaderboard/submissions/$name/manifest.json" ] \
+      || cp "$MAIN/leaderboard/submissions/$name/manifest.json" "$stage/$name/"  # its method file is checked
+    "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods "$3" --holdout "$2" --seeds "$1" --config quick \
+      --jobs 1 --submissions "$stage" --runs "$WT/runs" ${REUSE_REWARDS:+--reuse-rewards "$REUSE_REWARDS"} \
+      || return 0  # a failed run: the sweep reports it
+    [ -f "$stage/$name/seed$1/result.json" ] || return 0
+  fi
+  flock "$MAIN/.git/mqme-readme.lock" bash -c 'file_sac_cell "$@"' _ "$@"
+}
+file_sac_cell() {  # seed, held-out embodiment, method
+  local name="$3__$2__quick" stage="$WT/staging/$3__$2__quick__seed$1" board=$MAIN/leaderboard
+  mkdir -p "$board/submissions/$name"
+  [ -f "$board/submissions/$name/manifest.json" ] || cp "$stage/$name/manifest.json" "$board/submissions/$name/"
+  [ ! -d "$stage/$name/seed$1" ] || mv "$stage/$name/seed$1" "$board/submissions/$name/"
+  rm -rf "$stage"
+  "$PYTHON" -m mqme_bench.cli leaderboard build --submissions "$board/submissions" --out "$board" >/dev/null \
+    || echo "leaderboard not rebuilt after $name seed $1" >&2
+  refresh_docs
+  local paths=("leaderboard/submissions/$name" leaderboard/README.md leaderboard/index.html leaderboard/scores.csv
+               leaderboard/plots $DOCS)
+  for _ in $(seq 60); do  # another git process may hold the index for a moment
+    git -C "$MAIN" add -A -- "${paths[@]}" 2>/dev/null \
+      && git -C "$MAIN" commit -q --only -m "Leaderboard sweep: $3 seed $1 (quick, held-out $2)" -- "${paths[@]}" \
+      && return 0
+    sleep 5
+  done
+  echo "could not commit $name seed $1" >&2
+}
+sac_cells() {  # lines "seed embodiment method" on stdin: those not committed, $1 at a time
+  local jobs=$1
+  while read -r seed emb method; do
+    git -C "$MAIN" ls-files --error-unmatch "$MAIN/leaderboard/submissions/${method}__${emb}__quick/seed$seed/result.json" \
+      >/dev/null 2>&1 || echo "$seed $emb $method"
+  done | xargs -P "$jobs" -L 1 bash -c 'sac_cell "$@"' _
+}
+export -f rewards_cell refresh_docs readme_tables sac_cell file_sac_cell
+export PYTHON DOCS REUSE_REWARDS=
 
 case "${1:-}" in
   rewards)
@@ -115,13 +160,12 @@ case "${1:-}" in
     done | xargs -P 2 -L 1 bash -c 'rewards_cell "$@"' _
     ;;
   rl)
+    # Seed-major: seed 0 of every (method, embodiment), then seed 1, ...; each run committed as it lands.
     for seed in 0 1 2 3 4; do
-      "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods "$(IFS=,; echo "${LEARNED[*]}")" \
-        --holdout "$(IFS=,; echo "${HOLDOUTS[*]}")" --seeds "$seed" --config quick --jobs 2 \
-        --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" --reuse-rewards "$MQME_GRID_ROOT" \
-        --rebuild "$MAIN/leaderboard" --commit
-      flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables  # the RL numbers of the docs
-    done
+      for method in "${LEARNED[@]}"; do
+        for emb in "${HOLDOUTS[@]}"; do echo "$seed $emb $method"; done
+      done
+    done | REUSE_REWARDS=$MQME_GRID_ROOT sac_cells 2
     ;;
   labels)
     "$PYTHON" "$WT_SCRIPTS/label_study.py" --root "$MAIN/leaderboard/label-study" --study budget --jobs 2 --commit
@@ -130,12 +174,8 @@ case "${1:-}" in
     ;;
   extra)
     for seed in 0 1 2 3 4; do
-      "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods gt_dense_sac,xrlhf_1k,xrlhf_robust_no_restyle \
-        --holdout mediumstick \
-        --seeds "$seed" --config quick --jobs 2 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
-        --rebuild "$MAIN/leaderboard" --commit
-      flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables  # the RL numbers of the docs
-    done
+      for method in gt_dense_sac xrlhf_1k xrlhf_robust_no_restyle; do echo "$seed mediumstick $method"; done
+    done | sac_cells 2
     ;;
   robust|robust-rl|ablation)
     # robust-rl (one core): the reward stages (Table 1's row), then the RL stages; ablation (the other core):
@@ -143,10 +183,7 @@ case "${1:-}" in
     if [ "$1" != ablation ]; then
       {
         for seed in 0 1 2 3 4; do echo "$seed mediumstick xrlhf_robust"; done | xargs -P 1 -L 1 bash -c 'rewards_cell "$@"' _
-        "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods xrlhf_robust --holdout mediumstick --seeds 0-4 \
-          --config quick --jobs 1 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
-          --reuse-rewards "$MQME_GRID_ROOT" --rebuild "$MAIN/leaderboard" --commit
-        flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables  # the RL numbers of the docs
+        for seed in 0 1 2 3 4; do echo "$seed mediumstick xrlhf_robust"; done | REUSE_REWARDS=$MQME_GRID_ROOT sac_cells 1
       } &
     fi
     if [ "$1" != robust-rl ]; then
@@ -158,10 +195,7 @@ case "${1:-}" in
   dense|row)  # one MediumStick RL row alone, one core: gt_dense_sac, or the method named after `row`
     method=gt_dense_sac
     [ "$1" = dense ] || method=${2:?"usage: $0 row <method>"}
-    "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods "$method" --holdout mediumstick --seeds 0-4 \
-      --config quick --jobs 1 --submissions "$MAIN/leaderboard/submissions" --runs "$WT/runs" \
-      --rebuild "$MAIN/leaderboard" --commit
-    flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables  # the RL numbers of the docs
+    for seed in 0 1 2 3 4; do echo "$seed mediumstick $method"; done | sac_cells 1
     ;;
   *)
     echo "usage: $0 rewards|labels|rl|extra|robust|robust-rl|ablation|dense|row <method>|stop" >&2
