@@ -18,7 +18,9 @@ tables 1 and 2, ``<!-- reward-transfer:start -->`` ... ``<!-- reward-transfer:en
 ``<!-- ablation:start -->`` ... ``<!-- ablation:end -->`` the ablation table of ``scripts/ablation.py``,
 ``<!-- robust-targets:start -->`` ... ``<!-- robust-targets:end -->`` that of ``scripts/robust_targets.py``,
 ``<!-- label-study:start -->`` ... ``<!-- label-study:end -->`` that of ``scripts/label_study.py``,
-``<!-- grid-cost:start -->`` ... ``<!-- grid-cost:end -->`` the paragraph of ``scripts/grid_cost.py``),
+``<!-- grid-cost:start -->`` ... ``<!-- grid-cost:end -->`` the paragraph of ``scripts/grid_cost.py``,
+``<!-- leaderboard-summary:start -->`` ... ``<!-- leaderboard-summary:end -->`` the leaderboard's headline,
+``scripts/leaderboard_summary.py``),
 and names the files it changed.
 
     python scripts/reward_table.py --embodiment mediumstick --config quick
@@ -203,11 +205,13 @@ def blocks(root: Path, embodiment: str, config: str) -> dict[str, str]:
     """The text of every generated block, by marker name: tables 1 and 2, table 3, the ablation of
     ``xrlhf_robust`` (``scripts/ablation.py``, its cells in ``ablation/`` beside ``root``), its targets
     (``scripts/robust_targets.py``, with ``scores.csv`` and ``ablation/`` beside ``root``), the label studies
-    (``scripts/label_study.py``, ``label-study/`` beside ``root``) and what the runs cost
-    (``scripts/grid_cost.py``)."""
+    (``scripts/label_study.py``, ``label-study/`` beside ``root``), what the runs cost
+    (``scripts/grid_cost.py``) and the leaderboard's headline (``scripts/leaderboard_summary.py``, from the
+    ``README.md`` built beside ``root``)."""
     from ablation import table as ablation_table
     from grid_cost import paragraph as cost_paragraph
     from label_study import table as label_table
+    from leaderboard_summary import summary as leaderboard_summary
     from robust_targets import table as targets_table
 
     return {
@@ -217,6 +221,7 @@ def blocks(root: Path, embodiment: str, config: str) -> dict[str, str]:
         "robust-targets": targets_table(root, root.parent / "scores.csv", root.parent / "ablation"),
         "label-study": label_table(root.parent / "label-study"),
         "grid-cost": cost_paragraph(root.parent),
+        "leaderboard-summary": leaderboard_summary(root.parent, config),
     }
 
 
