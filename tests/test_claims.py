@@ -76,10 +76,30 @@ def test_a_verdict_waits_for_every_row_it_compares_and_for_the_reference_rows():
     got = judged(runs("gripper", partial, TAUS) + four_seeds + runs("longstick", PAPER_SCORES, references=False),
                  embodiments=("gripper", "longstick"))  # fmt: skip
     best = got["xirl_best"]
-    assert best.verdicts["gripper"] == claims.Verdict(None, "rows complete: 6 of 7")
+    assert best.verdicts["gripper"].holds is None
+    assert best.verdicts["gripper"].text.startswith("rows complete: 6 of 7; ")
     assert best.verdicts["longstick"] == claims.Verdict(None, "no complete random and gt_sac rows")
     assert got["xirl_mixed_collapses"].verdicts["gripper"].holds is True  # its one row is in
-    assert best.summary() == "not yet decided on gripper, longstick"
+    assert best.summary().startswith("not yet decided on gripper, longstick")
+
+
+def test_an_undecided_verdict_says_what_the_seeds_in_so_far_give_once_every_row_has_one():
+    two_seeds = runs("gripper", {"xprefs": 130}, seeds=SEEDS[:2], references=False)
+    no_seed = runs("shortstick", {m: s for m, s in PAPER_SCORES.items() if m != "xprefs"}, TAUS)
+    partial = {m: s for m, s in PAPER_SCORES.items() if m != "xprefs"}
+    got = judged(runs("gripper", partial, TAUS) + two_seeds + no_seed + runs("mediumstick", PAPER_SCORES, TAUS),
+                 embodiments=("gripper", "shortstick", "mediumstick"))  # fmt: skip
+    best = got["xirl_best"]
+    assert best.verdicts["gripper"] == claims.Verdict(
+        None, "rows complete: 6 of 7; so far, on the seeds in: does not hold: "
+        "xprefs 130.0 vs xirl 120.0, P(xprefs > xirl) = 1.00, supported", so_far=False)  # fmt: skip
+    assert best.verdicts["gripper"].label == "not yet"
+    assert best.verdicts["shortstick"] == claims.Verdict(None, "rows complete: 6 of 7")  # xprefs has no seed in
+    assert best.summary() == "holds on mediumstick; not yet decided on gripper, shortstick " \
+        "(so far, on the seeds in: does not hold on gripper)"  # fmt: skip
+    # xrlhf beats the MQME rewards but xprefs on every embodiment: on the seeds in too, on gripper
+    assert got["xrlhf_best_mqme"].verdicts["gripper"].so_far is False
+    assert got["xirl_mixed_collapses"].verdicts["gripper"].so_far is None  # decided: its row is complete
 
 
 def test_tau_against_rl_needs_every_reward_scored():

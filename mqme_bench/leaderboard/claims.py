@@ -18,7 +18,9 @@ and judged on each held-out embodiment separately (``Verdict``):
   ``PREDICTS``.
 
 A verdict needs every row it compares complete (all seeds in) and the embodiment's reference
-rows; until then it is undecided (``holds`` None) and says what is missing. Beside each
+rows; until then it is undecided (``holds`` None) and says what is missing, and, once every row
+it compares has a seed in, what the same rule says so far on the seeds in (``so_far``: a grid's
+early read, not a verdict). Beside each
 verdict: the numbers it rests on, and for an ordering the probability of improvement over the
 seeds (``stats.probability_of_improvement``): the seeds support ``a > b`` when P(a > b) is at
 least ``SUPPORTED``; for the rank correlation, its p-value over the seven rewards.
@@ -28,7 +30,7 @@ least ``SUPPORTED``; for the rank correlation, its p-value over the seven reward
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Final
 
@@ -52,10 +54,15 @@ SUPPORTED: Final = 0.75
 
 @dataclass(frozen=True)
 class Verdict:
-    """One claim on one held-out embodiment: ``holds`` (None: not decided yet) and the numbers, in words."""
+    """One claim on one held-out embodiment: ``holds`` (None: not decided yet) and the numbers, in words.
+
+    ``so_far``: for an undecided claim, what its rule gives on the seeds in so far (None: a row it
+    compares has none yet); ``text`` then ends with those numbers.
+    """
 
     holds: bool | None
     text: str
+    so_far: bool | None = None
 
     @property
     def label(self) -> str:
@@ -71,13 +78,18 @@ class Claim:
     verdicts: dict[str, Verdict]
 
     def summary(self) -> str:
-        """Where it holds, where not, and where it is undecided, in one line."""
+        """Where it holds, where not, and where it is undecided (and what the seeds in say there), in one line."""
         parts = []
         for label, words in (("holds", "holds on"), ("does not hold", "does not hold on"),
                              ("not yet", "not yet decided on")):  # fmt: skip
             where = [e for e, v in self.verdicts.items() if v.label == label]
             if where:
                 parts.append(f"{words} {', '.join(where)}")
+        early = [(words, [e for e, v in self.verdicts.items() if v.holds is None and v.so_far is value])
+                 for words, value in (("holds on", True), ("does not hold on", False))]  # fmt: skip
+        early = [f"{words} {', '.join(where)}" for words, where in early if where]
+        if early:
+            parts[-1] += f" (so far, on the seeds in: {'; '.join(early)})"
         return "; ".join(parts)
 
 
@@ -185,19 +197,31 @@ def check(
     """
     runs = list(runs)
     refs = agg.references(runs if reference_runs is None else reference_runs, embodiments)
-    per: dict[str, _Embodiment] = {}
-    for emb in embodiments:
+
+    def rows(emb: str, complete: bool) -> _Embodiment:
+        """``emb``'s rows with every seed in (``complete``), or with the seeds in so far (at least one)."""
         finals, taus = {}, {}
         for method in sorted({r.method for r in runs if r.embodiment == emb}):
             mine = {r.seed: r for r in runs if r.method == method and r.embodiment == emb}
-            if emb not in refs or any(s not in mine for s in seeds):
+            have = [s for s in seeds if s in mine]
+            if emb not in refs or not have or (complete and len(have) < len(seeds)):
                 continue
-            finals[method] = np.array([refs[emb].normalise(mine[s].final, "final") for s in seeds])
-            values = [tau for s in seeds if (tau := mine[s].tau) is not None]
-            if len(values) == len(seeds):
+            finals[method] = np.array([refs[emb].normalise(mine[s].final, "final") for s in have])
+            values = [tau for s in have if (tau := mine[s].tau) is not None]
+            if len(values) == len(have):
                 taus[method] = np.array(values)
-        per[emb] = _Embodiment(finals, taus, emb in refs)
-    judges = {
+        return _Embodiment(finals, taus, emb in refs)
+
+    def judged(judge: Callable[[_Embodiment], Verdict], emb: str) -> Verdict:
+        verdict = judge(rows(emb, complete=True))
+        if verdict.holds is not None:
+            return verdict
+        early = judge(rows(emb, complete=False))
+        if early.holds is None:
+            return verdict
+        return Verdict(None, f"{verdict.text}; so far, on the seeds in: {early.label}: {early.text}", early.holds)
+
+    judges: dict[str, Callable[[_Embodiment], Verdict]] = {
         "xrlhf_best_tau": lambda e: _best(e, "xrlhf", PAPER_METHODS, by_tau=True),
         "xirl_best": lambda e: _best(e, "xirl", PAPER_METHODS),
         "xirl_above_gt": _above_gt,
@@ -205,4 +229,4 @@ def check(
         "xirl_mixed_collapses": _collapses,
         "tau_not_rl": _tau_not_rl,
     }
-    return [Claim(name, STATEMENTS[name], {e: judge(per[e]) for e in embodiments}) for name, judge in judges.items()]
+    return [Claim(name, STATEMENTS[name], {e: judged(judge, e) for e in embodiments}) for name, judge in judges.items()]
