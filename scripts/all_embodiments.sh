@@ -19,9 +19,11 @@
 # cells run from a worktree of one fixed commit, so that work committed to this checkout while the grid
 # runs never changes the code it reads: the seeds of one submission come from one method file. The
 # reward stages run from $REWARDS_COMMIT (where they began); the RL stages and the extra rows from
-# $RUN_COMMIT, whose leaderboard builder is the checkout's, so that each cell's rebuilt leaderboard is what CI's build makes (rebuild with
-# `mqme-bench leaderboard build` after changing the builder). Results do not depend on which:
-# tests/test_golden.py pins the numbers. Two cells at a time (one per core), each one thread.
+# $RUN_COMMIT. The leaderboard and the docs of each commit are built by the code of the checkout's HEAD
+# (a third worktree, $DOCS_WORKTREE, moved to HEAD before each build), so that they are what CI builds
+# from that commit and nothing uncommitted in the checkout reaches them. Results do not depend on which
+# commit ran them: tests/test_golden.py pins the numbers. Two cells at a time (one per core), each one
+# thread.
 set -euo pipefail
 MAIN=$(cd "$(dirname "$0")/.." && pwd)
 if [ "${1:-}" = stop ]; then
@@ -90,9 +92,16 @@ rewards_cell() {  # seed, held-out embodiment, method: the reward stage, its str
     --seed "$1" --commit
   flock "$MAIN/.git/mqme-readme.lock" bash -c readme_tables
 }
-refresh_docs() {  # the README's tables, docs/methods.md and the label-study figures, from the committed results
-  PYTHONPATH=$MAIN "$PYTHON" "$MAIN/scripts/reward_table.py" --readme "$MAIN/README.md" >/dev/null  # the checkout's code
-  PYTHONPATH=$MAIN "$PYTHON" "$MAIN/scripts/label_study.py" --plot >/dev/null
+at_head() {  # the docs worktree at the checkout's HEAD: the code that builds the leaderboard and the docs
+  [ -d "$DOCS_WT" ] || { git -C "$MAIN" worktree prune; git -C "$MAIN" worktree add -q --detach "$DOCS_WT" HEAD; }
+  git -C "$DOCS_WT" checkout -q --detach "$(git -C "$MAIN" rev-parse HEAD)"
+}
+refresh_docs() {  # the README's tables, docs/methods.md and the label-study figures, from the checkout's results
+  at_head
+  PYTHONPATH=$DOCS_WT "$PYTHON" "$DOCS_WT/scripts/reward_table.py" --root "$MAIN/leaderboard/results" \
+    --readme "$MAIN/README.md" >/dev/null
+  PYTHONPATH=$DOCS_WT "$PYTHON" "$DOCS_WT/scripts/label_study.py" --root "$MAIN/leaderboard/label-study" --plot \
+    >/dev/null
 }
 DOCS="README.md docs/methods.md leaderboard/label-study/budget.png leaderboard/label-study/teacher.png"
 readme_tables() {  # the docs follow each reward cell: tests hold them to the committed results
@@ -110,9 +119,9 @@ sac_cell() {  # seed, held-out embodiment, method: one SAC run (its reward from 
     mkdir -p "$stage/$name"
     [ ! -f "$MAIN/leaderboard/submissions/$name/manifest.json" ] \
       || cp "$MAIN/leaderboard/submissions/$name/manifest.json" "$stage/$name/"  # its method file is checked
-    "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods "$3" --holdout "$2" --seeds "$1" --config quick \
-      --jobs 1 --submissions "$stage" --runs "$WT/runs" ${REUSE_REWARDS:+--reuse-rewards "$REUSE_REWARDS"} \
-      || return 0  # a failed run: the sweep reports it
+    (cd "$WT" && "$PYTHON" -m mqme_bench.cli sweep --repo "$WT" --methods "$3" --holdout "$2" --seeds "$1" \
+      --config quick --jobs 1 --submissions "$stage" --runs "$WT/runs" \
+      ${REUSE_REWARDS:+--reuse-rewards "$REUSE_REWARDS"}) || return 0  # a failed run: the sweep reports it
     [ -f "$stage/$name/seed$1/result.json" ] || return 0
   fi
   flock "$MAIN/.git/mqme-readme.lock" bash -c 'file_sac_cell "$@"' _ "$@"
@@ -123,8 +132,9 @@ file_sac_cell() {  # seed, held-out embodiment, method
   [ -f "$board/submissions/$name/manifest.json" ] || cp "$stage/$name/manifest.json" "$board/submissions/$name/"
   [ ! -d "$stage/$name/seed$1" ] || mv "$stage/$name/seed$1" "$board/submissions/$name/"
   rm -rf "$stage"
-  "$PYTHON" -m mqme_bench.cli leaderboard build --submissions "$board/submissions" --out "$board" >/dev/null \
-    || echo "leaderboard not rebuilt after $name seed $1" >&2
+  at_head
+  (cd "$DOCS_WT" && PYTHONPATH=$DOCS_WT "$PYTHON" -m mqme_bench.cli leaderboard build \
+    --submissions "$board/submissions" --out "$board" >/dev/null) || echo "leaderboard not rebuilt after $name seed $1" >&2
   refresh_docs
   local paths=("leaderboard/submissions/$name" leaderboard/README.md leaderboard/index.html leaderboard/scores.csv
                leaderboard/plots $DOCS)
@@ -143,8 +153,8 @@ sac_cells() {  # lines "seed embodiment method" on stdin: those not committed, $
       >/dev/null 2>&1 || echo "$seed $emb $method"
   done | xargs -P "$jobs" -L 1 bash -c 'sac_cell "$@"' _
 }
-export -f rewards_cell refresh_docs readme_tables sac_cell file_sac_cell
-export PYTHON DOCS REUSE_REWARDS=
+export -f rewards_cell at_head refresh_docs readme_tables sac_cell file_sac_cell
+export PYTHON DOCS REUSE_REWARDS= DOCS_WT=${DOCS_WORKTREE:-$(dirname "$MAIN")/mqme-docs-worktree}
 
 case "${1:-}" in
   rewards)
