@@ -5,8 +5,8 @@ The leaderboard builder (``mqme-bench leaderboard build``) is the one place thes
 copies its "All held-out embodiments" section (the ranked table with its intervals, what they support,
 the probability-of-improvement and performance-profile figures, the runs so far) without its heading and
 definitions paragraph, and the one-line verdicts of "The paper's conclusions", with the figure paths
-made relative to the folder holding ``board`` (the README's). ``scripts/reward_table.py --readme README.md`` writes it between
-``<!-- leaderboard-summary:start -->`` and ``<!-- leaderboard-summary:end -->``.
+made relative to the folder holding ``board`` (the README's). ``scripts/reward_table.py --readme
+README.md`` writes it between ``<!-- leaderboard-summary:start -->`` and ``<!-- leaderboard-summary:end -->``.
 
     python scripts/leaderboard_summary.py --config quick
 """
