@@ -207,7 +207,7 @@ OVERALL: Final = (
 CLAIMS: Final = (
     "The paper concludes from held-out MediumStick alone; each conclusion below is a rule on this leaderboard's "
     "numbers (normalised final scores and Kendall's tau, means over the 5 seeds), judged on every held-out "
-    "embodiment once the rows it compares are complete (until then, \"not yet\" and what the rule gives on the "
+    'embodiment once the rows it compares are complete (until then, "not yet" and what the rule gives on the '
     "seeds in so far: an early read, not a verdict). P(a > b) is the probability of improvement over the "
     "seeds: the seeds support an order a > b when it is at least 0.75 (`claims.SUPPORTED`). "
     "The rules: `mqme_bench/leaderboard/claims.py`."
