@@ -85,9 +85,11 @@ class Claim:
             where = [e for e, v in self.verdicts.items() if v.label == label]
             if where:
                 parts.append(f"{words} {', '.join(where)}")
-        early = [(words, [e for e, v in self.verdicts.items() if v.holds is None and v.so_far is value])
-                 for words, value in (("holds on", True), ("does not hold on", False))]  # fmt: skip
-        early = [f"{words} {', '.join(where)}" for words, where in early if where]
+        early = []
+        for words, value in (("holds on", True), ("does not hold on", False)):
+            where = [e for e, v in self.verdicts.items() if v.holds is None and v.so_far is value]
+            if where:
+                early.append(f"{words} {', '.join(where)}")
         if early:
             parts[-1] += f" (so far, on the seeds in: {'; '.join(early)})"
         return "; ".join(parts)
