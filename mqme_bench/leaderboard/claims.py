@@ -214,11 +214,14 @@ def check(
                 taus[method] = np.array(values)
         return _Embodiment(finals, taus, emb in refs)
 
+    complete = {e: rows(e, complete=True) for e in embodiments}
+    so_far = {e: rows(e, complete=False) for e in embodiments}
+
     def judged(judge: Callable[[_Embodiment], Verdict], emb: str) -> Verdict:
-        verdict = judge(rows(emb, complete=True))
+        verdict = judge(complete[emb])
         if verdict.holds is not None:
             return verdict
-        early = judge(rows(emb, complete=False))
+        early = judge(so_far[emb])
         if early.holds is None:
             return verdict
         return Verdict(None, f"{verdict.text}; so far, on the seeds in: {early.label}: {early.text}", early.holds)
