@@ -11,6 +11,7 @@ from mqme_bench.leaderboard.aggregate import (
     aggregate,
     improvement_matrix,
     performance_profile,
+    profile_thresholds,
     references,
 )
 
@@ -88,6 +89,15 @@ def test_probability_of_improvement_and_profiles():
     assert profile[PROFILE_THRESHOLDS < 100].min() == 1.0 and profile[PROFILE_THRESHOLDS >= 100].max() == 0.0
     np.testing.assert_array_equal(lo, profile)  # constant columns: the band is the profile itself
     np.testing.assert_array_equal(hi, profile)
+
+
+def test_profile_thresholds_widen_in_steps_of_25_to_cover_every_score():
+    np.testing.assert_array_equal(profile_thresholds([np.array([[0.0, 100.0]])]), PROFILE_THRESHOLDS)
+    wide = profile_thresholds([np.array([[np.nan, 210.0]]), np.array([[-30.0, 50.0]])])
+    assert (wide[0], wide[-1]) == (-50.0, 225.0)
+    np.testing.assert_allclose(np.diff(wide), 2.5)
+    profile, _, _ = performance_profile(np.array([[210.0], [-30.0]]), wide)
+    assert profile[0] == 1.0 and profile[-1] == 0.0  # every profile falls to 0 inside the range
 
 
 @pytest.mark.slow

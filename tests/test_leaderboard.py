@@ -289,7 +289,7 @@ def test_every_shipped_method_has_a_colour_blind_safe_colour_and_its_own_line_an
 def test_the_papers_held_out_embodiment_leads_the_committed_table():
     groups = build.group_rows(build.load_rows(ROOT / "leaderboard" / "submissions"))
     quick = [g.embodiment for g in groups if g.config == "quick"]
-    assert quick[0] == build.FIRST_HELD_OUT == "mediumstick" and quick[1:] == sorted(quick[1:])
+    assert quick[0] == build.FIRST_HELD_OUT == "mediumstick" and quick[1:] == ["gripper", "shortstick", "longstick"]
 
 
 def test_the_committed_leaderboard_is_what_build_makes_from_the_committed_submissions():

@@ -38,9 +38,9 @@ def test_the_page_shows_the_table_and_the_plots_without_a_network(tiny_board, tm
 
     dom = _chromium("--dump-dom", page.as_uri())
     assert dom.returncode == 0, dom.stderr
-    # the held-out embodiment's table, and the aggregate's runs so far (the tiny board holds out one embodiment)
+    # the held-out embodiment's table, and the aggregate's rows on one held-out embodiment (the tiny board's only)
     assert dom.stdout.count('<table class="board"') == 2 and dom.stdout.count("<tr>") >= 4
-    assert dom.stdout.count('<table class="board" id="quick-custom__all__so_far">') == 1
+    assert dom.stdout.count('<table class="board" id="quick-custom__all__one_embodiment">') == 1
     assert dom.stdout.count('src="data:image/png;base64,') == len(plots.PLOT_KINDS)
     assert dom.stdout.count('<table id="references">') == 1  # the random and ground-truth scores
 

@@ -42,6 +42,15 @@ def test_the_table_ranks_complete_methods_by_iqm_with_their_labels_and_tau():
     assert overall.overall(board(), "paper") is None
 
 
+def test_each_ranked_method_is_shown_on_each_held_out_embodiment_with_its_spread_over_seeds():
+    lines = overall.by_embodiment(overall.overall(board(), "quick"))
+    assert [c["method"] for c in lines] == ["good", "gt_sac", "half", "random"]
+    # half: 0.5 hi + 0.001 s on each embodiment, so 50 + 0.1 s / hi normalised: mean at s = 2, sd over s = 0..4
+    sd = np.std([0.1 * s / 0.2 for s in range(5)], ddof=1)  # held-out gripper: hi = 0.2
+    assert lines[2]["held-out gripper"] == f"{50.0 + 0.1 * 2 / 0.2:.1f} ± {sd:.1f}"
+    assert lines[0] == {"method": "good", **{f"held-out {e}": "120.0 ± 0.0" for e in overall.HELD_OUT}}
+
+
 def test_a_method_missing_runs_is_listed_so_far_with_its_mean_on_each_embodiment_not_ranked():
     rows = [r for r in board(partial=True) if not (r.method == "half" and r.embodiment == "shortstick")]
     rows.append(row("half", "shortstick", [0.1, 0.12]))  # two seeds in: 50 and 60 against gt 0.2
@@ -56,6 +65,17 @@ def test_a_method_missing_runs_is_listed_so_far_with_its_mean_on_each_embodiment
     assert cells["IQM so far"] == f"{np.mean(sorted(pooled)[3:9]):.1f}"  # the middle half of the 12 runs
 
 
+def test_a_method_run_on_one_held_out_embodiment_is_listed_apart_with_its_means_there():
+    rows = board() + [row("mediumstick_only", "mediumstick", [0.2, 0.3, 0.4, 0.5, 0.6])]  # gt_sac 0.4 there
+    ov = overall.overall(rows, "quick")
+    assert "mediumstick_only" not in [c["method"] for c in overall.cells(ov) + overall.so_far(ov)]
+    [cells] = overall.one_embodiment(ov)
+    # curves [0, f]: sample efficiency f / 2 against gt_sac's 0.2, so the same normalised numbers as the final score
+    assert cells == {"method": "mediumstick_only", "held-out": "mediumstick", "runs": "5",
+                     "final score (mean)": "100.0", "sample efficiency (mean)": "100.0"}  # fmt: skip
+    assert overall.one_embodiment(overall.overall(board(partial=True), "quick")) == []  # half: three embodiments
+
+
 def test_runs_without_their_embodiments_reference_rows_are_counted_but_not_normalised():
     rows = [r for r in board() if not (r.embodiment == "longstick" and r.method == "gt_sac")]
     good = next(c for c in overall.so_far(overall.overall(rows, "quick")) if c["method"] == "good")
@@ -65,9 +85,32 @@ def test_runs_without_their_embodiments_reference_rows_are_counted_but_not_norma
 
 def test_the_reading_says_which_orderings_the_intervals_support():
     words = overall.reading(overall.overall(board(), "quick"))
-    assert len(words) == 3
-    assert words[0].startswith("`good` above `gt_sac`") and "do not overlap: the order is supported" in words[0]
-    assert all("P(" in w for w in words)
+    assert len(words) == 5  # the first against the rest, each of the 4 ranked against the next, sample efficiency
+    top = "`good` ranks first (IQM 120.0 [120.0, 120.0]); it lies above those of `gt_sac`, `half`, `random`."
+    assert words[0] == top
+    assert words[1].startswith("`good` above `gt_sac`") and "do not overlap: the order is supported" in words[1]
+    assert all("P(" in w for w in words[1:4])
+    level = [r for r in board() if r.method != "half"] + [
+        row("close", emb, [hi * 1.2 * f for f in (0.98, 0.99, 0.999, 1.005, 1.01)], tau=0.9)  # IQM just below
+        for emb, hi in zip(overall.HELD_OUT, (0.2, 0.2, 0.4, 0.9))
+    ]
+    first = overall.reading(overall.overall(level, "quick"))[0]
+    assert first == ("`good` ranks first (IQM 120.0 [120.0, 120.0]); its interval overlaps those of `close`, so the "
+                     "intervals do not order them; it lies above those of `gt_sac`, `random`.")  # fmt: skip
+
+
+def test_the_reading_names_the_first_on_sample_efficiency_which_may_differ_from_the_first_on_the_final_score():
+    fast = []
+    for emb, hi in zip(overall.HELD_OUT, (0.2, 0.2, 0.4, 0.9)):
+        r = row("fast", emb, [hi] * 5, tau=0.8)  # the ground truth's final score, reached from the first evaluation
+        for result in r.results:
+            result.curve = [SimpleNamespace(eval_score=hi), SimpleNamespace(eval_score=hi)]
+        fast.append(r)
+    words = overall.reading(overall.overall(board() + fast, "quick"))
+    assert words[0].startswith("`good` ranks first (IQM 120.0")  # final: good 120, fast 100
+    # efficiency (curve means against gt_sac's hi / 2): fast 200, good 120
+    assert words[-1] == ("On sample efficiency (each run's normalised curve mean): `fast` ranks first (IQM 200.0 "
+                         "[200.0, 200.0]); it lies above those of `good`, `gt_sac`, `half`, `random`.")  # fmt: skip
 
 
 def test_the_plots_are_the_same_bytes_on_every_build():

@@ -36,7 +36,8 @@ from mqme_bench.leaderboard import stats
 REFERENCE_METHODS: Final = ("gt_sac", "random")
 Scale = Literal["final", "efficiency"]
 PROFILE_THRESHOLDS: Final = np.linspace(-25.0, 200.0, 91)
-"""Normalised scores at which performance profiles are evaluated (steps of 2.5)."""
+"""Normalised scores at which performance profiles are evaluated (steps of 2.5), unless the scores reach past them
+(``profile_thresholds``)."""
 
 
 @dataclass(frozen=True)
@@ -205,6 +206,18 @@ def improvement_matrix(methods: Sequence[MethodAggregate], scale: Scale = "final
             if i != j:
                 out[i, j] = stats.probability_of_improvement(mats[i], mats[j])
     return out
+
+
+def profile_thresholds(matrices: Iterable[NDArray[np.float64]]) -> NDArray[np.float64]:
+    """``PROFILE_THRESHOLDS``, widened in steps of 25 to cover every finite score in ``matrices``, so that each
+    profile falls to 0 inside the range: ``(T,)``, steps of 2.5."""
+    finite = [x[np.isfinite(x)] for x in map(np.asarray, matrices)]
+    scores = np.concatenate(finite) if finite else np.zeros(0)
+    lo, hi = float(PROFILE_THRESHOLDS[0]), float(PROFILE_THRESHOLDS[-1])
+    if scores.size:
+        lo = min(lo, 25.0 * np.floor(scores.min() / 25.0))
+        hi = max(hi, 25.0 * np.ceil(scores.max() / 25.0))
+    return np.linspace(lo, hi, round((hi - lo) / 2.5) + 1)
 
 
 def performance_profile(

@@ -3,8 +3,10 @@
 ``overall(rows, config)`` turns the submissions of one protocol config into the aggregate of
 ``mqme_bench.leaderboard.aggregate`` (each run normalised against its own embodiment's random
 and ground-truth rows, IQM with a stratified bootstrap over embodiments, on the final score and
-on sample efficiency), and this module renders it: the table's cells (``cells``), the
-methods still missing runs (``so_far``), a reading in plain words of which orderings the
+on sample efficiency), and this module renders it: the table's cells (``cells``), the ranked
+methods on each held-out embodiment (``by_embodiment``), the methods still missing runs
+(``so_far``), those run on one held-out embodiment alone (``one_embodiment``: the reference and
+ablation rows of that embodiment's table), a reading in plain words of which orderings the
 intervals support (``reading``), and the paper's conclusions judged on each held-out embodiment
 (``mqme_bench.leaderboard.claims``). Its two plots are ``plots.plot_overall``'s.
 """
@@ -33,6 +35,16 @@ SO_FAR_NOTE: Final = (
     "over the seeds in so far, their count in brackets"
 )
 """What the README and the page say after "Runs so far" (above ``so_far``'s table)."""
+BY_EMBODIMENT_NOTE: Final = (
+    "the mean ± standard deviation over the 5 seeds of the normalised final score on each held-out embodiment; "
+    "the rank above pools all 20 runs"
+)
+"""What the README and the page say after "On each held-out embodiment" (above ``by_embodiment``'s table)."""
+ONE_EMBODIMENT_NOTE: Final = (
+    "not in the aggregate, which needs every held-out embodiment; each is ranked in its embodiment's table below: "
+    "the mean normalised scores over its seeds"
+)
+"""What the README and the page say after "On one held-out embodiment only" (above ``one_embodiment``'s table)."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +64,16 @@ class Overall:
     @property
     def unranked(self) -> list[agg.MethodAggregate]:
         return [m for m in self.methods if not m.complete]
+
+    @property
+    def filling(self) -> list[agg.MethodAggregate]:
+        """The unranked methods with runs on more than one held-out embodiment (``so_far``)."""
+        return [m for m in self.unranked if len(m.embodiments) > 1]
+
+    @property
+    def single(self) -> list[agg.MethodAggregate]:
+        """The unranked methods whose runs all hold out one embodiment (``one_embodiment``)."""
+        return [m for m in self.unranked if len(m.embodiments) == 1]
 
     @property
     def key(self) -> str:
@@ -111,9 +133,23 @@ def cells(ov: Overall) -> list[dict[str, str]]:
     return out
 
 
+def by_embodiment(ov: Overall) -> list[dict[str, str]]:
+    """The ranked methods' cells, by column header, one column per held-out embodiment: the mean ± standard deviation
+    over seeds of the normalised final score there (the aggregate pools them; this says where a rank comes from)."""
+    out = []
+    for m in ov.ranked:
+        line = {"method": m.method}
+        for j, emb in enumerate(HELD_OUT):
+            column = m.matrix_final[:, j]
+            line[f"held-out {emb}"] = f"{column.mean():.1f} ± {column.std(ddof=1):.1f}"
+        out.append(line)
+    return out
+
+
 def so_far(ov: Overall) -> list[dict[str, str]]:
-    """The cells, by column header, of every method missing runs: its runs in, its mean normalised final score on
-    each held-out embodiment over the seeds in there (their count in brackets), and the IQM over all its runs.
+    """The cells, by column header, of every method missing runs on more than one held-out embodiment: its runs in,
+    its mean normalised final score on each held-out embodiment over the seeds in there (their count in brackets),
+    and the IQM over all its runs.
 
     The per-embodiment means are what compare across methods while the grid fills: the pooled IQM weighs each
     embodiment by the seeds it has so far. Runs on an embodiment without complete reference rows are counted
@@ -121,7 +157,7 @@ def so_far(ov: Overall) -> list[dict[str, str]]:
     """
     total = len(HELD_OUT) * len(SEED_RANGE)
     out = []
-    for m in ov.unranked:
+    for m in ov.filling:
         line = {"method": m.method, "runs": f"{m.present} of {total}"}
         seeds_in = (~np.isnan(m.matrix_final)).sum(axis=0)
         for j, emb in enumerate(HELD_OUT):
@@ -134,13 +170,56 @@ def so_far(ov: Overall) -> list[dict[str, str]]:
     return out
 
 
+def one_embodiment(ov: Overall) -> list[dict[str, str]]:
+    """The cells, by column header, of every method run on one held-out embodiment alone: that embodiment, its
+    seeds in, and its mean normalised final score and sample efficiency over them (``"not normalised"`` where the
+    embodiment has no complete reference rows)."""
+    out = []
+    for m in ov.single:
+        [emb] = m.embodiments
+        j = HELD_OUT.index(emb)
+        final, efficiency = m.matrix_final[:, j], m.matrix_efficiency[:, j]
+        counted = ~np.isnan(final)
+        line = {"method": m.method, "held-out": emb, "runs": str(m.present)}
+        for header, column in (("final score (mean)", final), ("sample efficiency (mean)", efficiency)):
+            line[header] = f"{np.mean(column[counted]):.1f}" if counted.any() else "not normalised"
+        out.append(line)
+    return out
+
+
+def _first_against_the_rest(methods: Sequence[agg.MethodAggregate], scale: agg.Scale) -> str:
+    """The best of ``methods`` by IQM on ``scale`` against every other: whose intervals overlap its, whose lie below."""
+
+    def summary(m: agg.MethodAggregate) -> agg.Summary:
+        s = m.final if scale == "final" else m.efficiency
+        assert s is not None  # ranked methods are complete
+        return s
+
+    top, *rest = sorted(methods, key=lambda m: -summary(m).iqm)
+    lo = summary(top).ci[0]
+    level = [m.method for m in rest if summary(m).ci[1] >= lo]
+    below = [m.method for m in rest if summary(m).ci[1] < lo]
+    parts = [f"`{top.method}` ranks first (IQM {_interval(summary(top))})"]
+    if level:
+        parts.append(f"its interval overlaps those of {_names(level)}, so the intervals do not order them")
+    if below:
+        parts.append(f"it lies above those of {_names(below)}")
+    return "; ".join(parts) + "."
+
+
+def _names(methods: Sequence[str]) -> str:
+    return ", ".join(f"`{m}`" for m in methods)
+
+
 def reading(ov: Overall) -> list[str]:
-    """Which orderings the intervals support, in plain words: each ranked method against the next one down."""
+    """Which orderings the intervals support, in plain words: the first method against every other (with three or
+    more ranked), each ranked method against the next one down, then the first on sample efficiency against every
+    other."""
     ranked = ov.ranked
     if len(ranked) < 2:
         return []
     p = agg.improvement_matrix(ranked)
-    out = []
+    out = [_first_against_the_rest(ranked, "final")] if len(ranked) > 2 else []
     for i in range(len(ranked) - 1):
         a, b = ranked[i], ranked[i + 1]
         assert a.final is not None and b.final is not None  # ranked methods are complete
@@ -153,4 +232,7 @@ def reading(ov: Overall) -> list[str]:
             f"`{a.method}` above `{b.method}`: IQM {a.final.iqm:.1f} [{a_lo:.1f}, {a_hi:.1f}] vs "
             f"{b.final.iqm:.1f} [{b_lo:.1f}, {b_hi:.1f}], P({a.method} > {b.method}) = {p[i, i + 1]:.2f}; {verdict}."
         )
+    if len(ranked) > 2:
+        efficiency = _first_against_the_rest(ranked, "efficiency")
+        out.append(f"On sample efficiency (each run's normalised curve mean): {efficiency}")
     return out

@@ -108,6 +108,8 @@ def _overall_html(ov: overall.Overall, plots: dict[str, bytes]) -> list[str]:
             parts.append("<p>What the intervals say, from the top:</p><ul>")
             parts += [f"<li>{esc(line).replace('`', '')}</li>" for line in words]
             parts.append("</ul>")
+        parts.append(f"<p><b>On each held-out embodiment</b> ({esc(overall.BY_EMBODIMENT_NOTE)}):</p>")
+        parts += _html_table(f"{ov.key}__by_embodiment", overall.by_embodiment(ov))
         for kind in overall.PLOTS:
             if f"{ov.key}__{kind}" in plots:
                 data = base64.b64encode(plots[f"{ov.key}__{kind}"]).decode()
@@ -116,6 +118,10 @@ def _overall_html(ov: overall.Overall, plots: dict[str, bytes]) -> list[str]:
     if missing:
         parts.append(f"<p><b>Runs so far</b> ({esc(overall.SO_FAR_NOTE)}):</p>")
         parts += _html_table(f"{ov.key}__so_far", missing)
+    single = overall.one_embodiment(ov)
+    if single:
+        parts.append(f"<p><b>On one held-out embodiment only</b> ({esc(overall.ONE_EMBODIMENT_NOTE)}):</p>")
+        parts += _html_table(f"{ov.key}__one_embodiment", single)
     return parts + _claims_html(ov)
 
 

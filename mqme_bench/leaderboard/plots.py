@@ -106,22 +106,25 @@ def plot_overall(ov: overall.Overall, styles: dict[str, Style]) -> dict[str, byt
     names = [m.method for m in ranked]
     out = {"improvement": improvement_figure(plt, names, agg.improvement_matrix(ranked), "normalised final score",
                                              title)}  # fmt: skip
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.8), sharey=True)
     for ax, scale in zip(axes, ("final", "efficiency")):
-        for m in ranked:
-            matrix = m.matrix_final if scale == "final" else m.matrix_efficiency
-            profile, lo, hi = agg.performance_profile(matrix)
+        matrices = [m.matrix_final if scale == "final" else m.matrix_efficiency for m in ranked]
+        thresholds = agg.profile_thresholds(matrices)
+        for m, matrix in zip(ranked, matrices):
+            profile, lo, hi = agg.performance_profile(matrix, thresholds)
             style = styles[m.method]
-            ax.plot(agg.PROFILE_THRESHOLDS, profile, linestyle=style.linestyle, color=style.color, label=m.method)
-            ax.fill_between(agg.PROFILE_THRESHOLDS, lo, hi, color=style.color, alpha=0.15, linewidth=0)
+            ax.plot(thresholds, profile, linestyle=style.linestyle, color=style.color, label=m.method)
+            ax.fill_between(thresholds, lo, hi, color=style.color, alpha=0.15, linewidth=0)
         ax.axvline(100, color="black", lw=0.6, alpha=0.5)
         label = "normalised final score" if scale == "final" else "normalised sample efficiency (curve mean)"
         ax.set(xlabel=label, title=f"{'final score' if scale == 'final' else 'sample efficiency'}")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("fraction of runs above")
-    axes[1].legend(fontsize=7, loc="upper right")
+    handles, names = axes[0].get_legend_handles_labels()  # below both panels, clear of the curves
+    rows = -(-len(names) // 6)  # at most 6 to a legend row, the rows as even as they go
+    fig.legend(handles, names, fontsize=8, loc="lower center", ncol=-(-len(names) // rows), frameon=False)
     fig.suptitle(f"Performance profiles ({title}; bands: 95 % stratified bootstrap)", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.045 * rows + 0.01, 1, 1))
     out["profile"] = figure_bytes(fig)
     return out
 
@@ -159,7 +162,7 @@ def plot_group(group: Group, styles: dict[str, Style], seeds: int) -> dict[str, 
 
 
 def _curves(plt, rows: Sequence, styles: dict[str, Style], title: str) -> bytes:
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = plt.subplots(figsize=(9, 4.2))
     for row in rows:
         style = styles[row.method]
         curves = [r.curve for r in row.results]
@@ -175,7 +178,7 @@ def _curves(plt, rows: Sequence, styles: dict[str, Style], title: str) -> bytes:
     ax.set(xlabel="environment steps", ylabel="eval_score (fraction of blocks in the goal)", title=title)
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left", ncol=2, handlelength=3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1), handlelength=3, frameon=False)  # off the curves
     fig.tight_layout()
     return figure_bytes(fig)
 
@@ -190,7 +193,7 @@ def _finals(plt, rows: Sequence, styles: dict[str, Style], title: str) -> bytes:
         ax.plot(stats.iqm(row.finals), i, "|", color="black", ms=14, mew=2)
         ax.plot(row.finals, [i] * len(row.finals), style.marker, color=style.color, ms=5, mfc="none")
     ax.set_yticks(range(len(order)), [r.method for r in order])
-    ax.set(xlabel="final eval_score: IQM (bar), 95 % stratified-bootstrap CI (band), seeds (markers)", title=title)
+    ax.set(xlabel="final eval_score\nIQM (bar), 95 % stratified-bootstrap CI (band), seeds (markers)", title=title)
     ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()
     return figure_bytes(fig)
@@ -204,7 +207,7 @@ def _improvement(plt, rows: Sequence, title: str) -> bytes:
 def improvement_figure(plt, names: Sequence[str], matrix: np.ndarray, what: str, title: str) -> bytes:
     """``matrix[i, j]`` = P(``names[i]`` > ``names[j]``) on ``what`` as a labelled heat map (PNG bytes)."""
     n = len(names)
-    fig, ax = plt.subplots(figsize=(0.6 * n + 2.8, 0.5 * n + 2))
+    fig, ax = plt.subplots(figsize=(max(0.6 * n + 2.8, 5.5), 0.5 * n + 2))  # wide enough for the title
     ax.imshow(matrix, cmap="RdBu", vmin=0, vmax=1)
     for i in range(n):
         for j in range(n):

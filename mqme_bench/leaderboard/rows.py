@@ -17,6 +17,7 @@ from typing import Final
 
 import numpy as np
 
+from mqme_bench.envs.embodiments import EMBODIMENTS
 from mqme_bench.leaderboard.submission import (
     REFERENCE_METHOD_FILES,
     SEED_DIR,
@@ -132,9 +133,12 @@ def load_rows(root: str | os.PathLike = SUBMISSIONS_DIR, rescore: bool = False) 
 def group_rows(rows: Sequence[Row]) -> list[Group]:
     """Rows by (config, held-out embodiment), each group ranked by mean final score (best first).
 
-    Groups are in config order, ``FIRST_HELD_OUT`` first within a config, then by embodiment name.
+    Groups are in config order, ``FIRST_HELD_OUT`` first within a config, then the others in ``EMBODIMENTS``
+    order (Gripper, ShortStick, LongStick: the columns of the aggregate's tables).
     """
-    keys = sorted({(r.config, r.embodiment) for r in rows}, key=lambda k: (k[0], k[1] != FIRST_HELD_OUT, k[1]))
+    order = list(EMBODIMENTS)
+    keys = sorted({(r.config, r.embodiment) for r in rows},
+                  key=lambda k: (k[0], k[1] != FIRST_HELD_OUT, order.index(k[1])))  # fmt: skip
     groups = []
     for config, emb in keys:
         members = [r for r in rows if (r.config, r.embodiment) == (config, emb)]

@@ -244,11 +244,17 @@ def _overall_markdown(ov: overall.Overall) -> list[str]:
             lines += ["What the intervals say, from the top:", ""]
             lines += [f"- {line}" for line in words]
             lines.append("")
+        lines += [f"**On each held-out embodiment** ({overall.BY_EMBODIMENT_NOTE}):", "",
+                  *_markdown_table(overall.by_embodiment(ov)), ""]  # fmt: skip
         for kind in overall.PLOTS if len(ov.ranked) > 1 else ():
             lines += [f"![{kind}](plots/{ov.key}__{kind}.png)", ""]
     missing = overall.so_far(ov)
     if missing:
         lines += [f"**Runs so far** ({overall.SO_FAR_NOTE}):", "", *_markdown_table(missing), ""]
+    single = overall.one_embodiment(ov)
+    if single:
+        lines += [f"**On one held-out embodiment only** ({overall.ONE_EMBODIMENT_NOTE}):", "",
+                  *_markdown_table(single), ""]  # fmt: skip
     return lines + _claims_markdown(ov)
 
 
