@@ -11,7 +11,15 @@ change that moves them, a refactor, a dependency upgrade or the protocol itself,
 ``GOLDEN_PROTOCOL`` on purpose and record the new values beside the old, with the reason in the commit;
 a failing test prints the new value. Recorded on CPU (AMD EPYC) with torch 2.14.1, onnx 1.23.2,
 stable-baselines3 2.9.2 and numpy 2.4.6: each value came out the same in four fresh processes, two at
-commit b43aee7 and two in a working tree with other changes to the library. Each run here is the method
+commit b43aee7 and two in a working tree with other changes to the library.
+
+Float round-off is the CPU's: torch's and onnxruntime's kernels sum in an order set by the SIMD width
+they dispatch to. So each value is the list of its recordings, one per CPU it differs on, and a run must
+give one of them (a change to the library moves a value on every CPU, so it matches none). The second
+recordings are an AMD EPYC whose torch CPU capability is AVX512, in two fresh processes (torch 2.14.1,
+onnx 1.24.0, onnxruntime 1.32.0): xirl's artefact moved there (its tau did not), and so did the policy
+SAC trains on xrlhf's reward (same artefact, other onnxruntime round-off in its rewards; same curve);
+the other two values are the same on both. Each run here is the method
 file in a fresh process, as the command line runs it: torch's numerics depend on the state of its thread
 pool when ``--torch-threads`` takes effect (xrlhf's tiny reward stage trains to other weights if anything
 called into torch's thread pool first, ``torch.get_num_threads()`` alone is enough), so a run inside the test
@@ -47,15 +55,21 @@ REWARD_FLAGS = {
     "xirl": ("--iterations", "3"),
 }
 ZERO_CURVE = [(0, 0.0, 0.0), (50, 0.0, 0.0), (100, 0.0, 0.0)]
-GOLDEN = {
+GOLDEN = {  # each value: its recordings, one per CPU whose round-off gives another (the module docstring)
     1: {
         "reward": {
-            "xrlhf": ("e0ca123adc7746606c035e48a9bd519b5d3251f53fe7a2a03af0afb9ae5b757e", -0.2564157883864827),
-            "xirl": ("0dbd5c588c3de3087b3641d53cc7e581d39602757860c2bd750f3c9644a533b6", 0.6347763855855904),
+            "xrlhf": [("e0ca123adc7746606c035e48a9bd519b5d3251f53fe7a2a03af0afb9ae5b757e", -0.2564157883864827)],
+            "xirl": [
+                ("0dbd5c588c3de3087b3641d53cc7e581d39602757860c2bd750f3c9644a533b6", 0.6347763855855904),
+                ("4feda9b5b4dd0d6e7ad5710a3bb67ddd4403aaf4384585f94fc853515ce2e17e", 0.6347763855855904),  # AVX512
+            ],
         },
         "sac": {
-            "gt_sac": (ZERO_CURVE, "ab706975f56f89307cee532841e0bb43508971b10b137f6213065a0fdc124bee"),
-            "xrlhf": (ZERO_CURVE, "10bc4dfc04d19e2694843df3e408d3bf96593d0f769a1771df5dfcce226be17b"),
+            "gt_sac": [(ZERO_CURVE, "ab706975f56f89307cee532841e0bb43508971b10b137f6213065a0fdc124bee")],
+            "xrlhf": [
+                (ZERO_CURVE, "10bc4dfc04d19e2694843df3e408d3bf96593d0f769a1771df5dfcce226be17b"),
+                (ZERO_CURVE, "29d6027a1cff8785f8f7b350c578acec03be34cd0e4128978eee174ec4cc037c"),  # AVX512
+            ],
         },
     },
 }
@@ -79,12 +93,12 @@ def policy_digest(model_zip: Path) -> str:
 
 
 def _assert_golden_sac(name: str, out: Path) -> None:
-    curve, policy = GOLDEN[GOLDEN_PROTOCOL]["sac"][name]
+    recorded = GOLDEN[GOLDEN_PROTOCOL]["sac"][name]
     points = json.loads((out / "result.json").read_text())["curve"]
     got = [(p["step"], p["eval_score"], p["eval_return"]) for p in points]
-    assert got == curve, f"{name}'s evaluation curve {got} {MOVED}"
+    assert got in [curve for curve, _ in recorded], f"{name}'s evaluation curve {got} {MOVED}"
     got_policy = policy_digest(out / "model.zip")
-    assert got_policy == policy, f"{name}'s trained policy (sha256 {got_policy}) {MOVED}"
+    assert (got, got_policy) in recorded, f"{name}'s trained policy (sha256 {got_policy}) {MOVED}"
 
 
 @pytest.fixture(scope="module")
@@ -99,12 +113,12 @@ def reward_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 @pytest.mark.parametrize("name", sorted(REWARD_FLAGS))
 def test_a_tiny_reward_stage_writes_the_same_artefact_to_the_byte(name, reward_runs):
-    sha256, kendall_tau = GOLDEN[GOLDEN_PROTOCOL]["reward"][name]
+    recorded = GOLDEN[GOLDEN_PROTOCOL]["reward"][name]
     out = reward_runs[name]
     got = hashlib.sha256((out / "reward.onnx").read_bytes()).hexdigest()
-    assert got == sha256, f"{name}'s reward.onnx (sha256 {got}) {MOVED}"
-    recorded = json.loads((out / "reward.json").read_text())["reward_metrics"]["kendall_tau"]
-    assert recorded == kendall_tau, f"{name}'s Kendall tau {recorded!r} {MOVED}"
+    assert got in [sha256 for sha256, _ in recorded], f"{name}'s reward.onnx (sha256 {got}) {MOVED}"
+    tau = json.loads((out / "reward.json").read_text())["reward_metrics"]["kendall_tau"]
+    assert (got, tau) in recorded, f"{name}'s Kendall tau {tau!r} {MOVED}"
 
 
 def test_tiny_sac_with_the_ground_truth_gives_the_same_curve_and_policy(tmp_path):

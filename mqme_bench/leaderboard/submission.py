@@ -29,7 +29,9 @@ says so (``Submission.ignored``, and a line on stderr). It checks:
 * a learned reward's labels: each kind consumed (count > 0) from the training embodiments only;
 * each curve has every evaluation the config asks for and ``final`` is its last point;
 * each artefact is the one its result names, and (``rescore=True``) its reward metrics
-  recomputed on the held-out test demos agree with the stored ones.
+  recomputed on the held-out test demos agree with the stored ones: to ``METRIC_TOLERANCE``, or,
+  where the artefact's float32 outputs leave an order of demos open, within the range the
+  round-off of another CPU allows (``mqme_bench.metric_ranges``).
 
 Every problem is reported, each with the file it is in. ``pack`` archives exactly the bytes
 validated (each file's sha256 is kept and checked again as it is packed).
@@ -76,7 +78,8 @@ MAX_RESULT_BYTES: Final = 4 * 2**20
 MAX_ARTEFACT_BYTES: Final = 128 * 2**20
 """A quick-config artefact is under 4 MB, the paper config's ResNet18 45 MB."""
 METRIC_TOLERANCE: Final = 1e-4
-"""Recomputed reward metrics must agree with the stored ones to this (ONNX round-off across CPUs)."""
+"""Recomputed reward metrics agree with the stored ones to this; where they do not, the stored ones must be what
+another CPU's float32 round-off can give (``mqme_bench.metric_ranges``), to this."""
 SEED_DIR: Final = re.compile(r"^seed(0|[1-9][0-9]{0,2})$")
 RUN_LOCK: Final = ".lock"
 """The lock a run holds on its folder (``protocol.checkpoints.LOCK_FILE``, not imported: it pulls in torch)."""
@@ -406,7 +409,8 @@ def _check_artefact(result: Result, folder: Path, rescore: bool, problems: _Prob
         return
     if rescore and result.reward_metrics is not None:
         from mqme_bench.data.splits import test_demos
-        from mqme_bench.metrics import reward_metrics
+        from mqme_bench.metric_ranges import metric_ranges
+        from mqme_bench.metrics import predict_rewards, score_predictions
 
         test = [d for d in result.datasets if d.role == "test_demos"]
         dataset = test[0].id if test else None
@@ -414,7 +418,11 @@ def _check_artefact(result: Result, folder: Path, rescore: bool, problems: _Prob
         if demos is None:
             problems.add(folder / RESULT_FILE, "names no test_demos dataset to rescore the reward on")
             return
-        differ = _metrics_differ(result.reward_metrics, reward_metrics(reward, demos))
+        predicted = predict_rewards(reward, demos)
+        rescored = score_predictions(demos, predicted, reward.frame_size)
+        differ = _metrics_differ(result.reward_metrics, rescored)
+        if differ:  # an order the artefact's float32 outputs do not fix may come out otherwise on another CPU
+            differ = metric_ranges(demos, predicted).unexplained(result.reward_metrics, rescored, METRIC_TOLERANCE)
         if differ:
             problems.add(folder / RESULT_FILE, "reward_metrics disagree with the artefact rescored on the "
                                                "held-out test demos: " + "; ".join(differ))  # fmt: skip
