@@ -144,9 +144,9 @@ def _pair_ranges(
         gap = returns[i] - returns[j]
         unsettled = np.abs(gap) <= slack[i] + slack[j]
         distinct = upper & (order != 0)
-        product = order * np.sign(gap)
-        settled += int(product[distinct & ~unsettled].sum())
-        agreeing += int((product[distinct & ~unsettled] > 0).sum())
+        product = (order * np.sign(gap))[distinct & ~unsettled]
+        settled += int(product.sum())
+        agreeing += int((product > 0).sum())
         open_distinct += int((distinct & unsettled).sum())
         open_tied += int((upper & (order == 0) & unsettled).sum())
         truth_tied += int((upper & (order == 0)).sum())
