@@ -102,9 +102,11 @@ def test_commands_wrap_between_arguments_never_inside_a_flag(tiny_board, tmp_pat
         assert all(c["broken"] == 0 for c in cells), cells  # "--protocol.total-steps 100" stays on one line
 
 
-def test_the_committed_pages_tables_fit_a_wide_screen_and_a_laptop_with_commands_on_two_lines_and_three(tmp_path):
+def test_the_committed_pages_tables_fit_a_wide_screen_a_laptop_and_a_small_one_with_commands_on_two_three_six_lines(
+    tmp_path,
+):
     committed = Path(__file__).resolve().parent.parent / "leaderboard" / "index.html"
-    for width, most in ((1600, 2), (1280, 3)):
+    for width, most in ((1600, 2), (1280, 3), (1024, 6)):
         cells, overflow = _command_layout(committed, tmp_path, width)
         assert len(cells) >= 15
         assert all(c["broken"] == 0 and c["lines"] <= most for c in cells), (width, cells)

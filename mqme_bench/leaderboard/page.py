@@ -155,6 +155,8 @@ def index_html(
         "th{background:#eee}table.board th{cursor:pointer;user-select:none}td.num{text-align:right}"
         "img{max-width:100%;border:1px solid #ddd;margin:.5em 0;vertical-align:top}code{background:#f4f4f4}"
         "@media (max-width:1400px){td.cmd{min-width:26em}table{font-size:12px}}"  # a laptop: commands on 3 lines
+        "@media (max-width:1200px){td.cmd{min-width:13em}td.cmd code{font-size:11px}table{font-size:11px}"
+        "th,td{padding:3px}}"  # a small laptop (1024 px): commands on up to 6 lines, no table scrolls
         "</style></head><body>",
         "<h1>mqme-bench leaderboard</h1>",
         "<p>Final <code>eval_score</code> of SAC trained on the held-out embodiment with each method's reward, "
