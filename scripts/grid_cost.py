@@ -82,7 +82,7 @@ def paragraph(leaderboard: Path) -> str:
         estimate = (left_rl * _mean_minutes(rl) + left_reward * _mean_minutes(reward)) / 60 / 2
         text += (
             f" The all-embodiment grid still needs {left_rl} SAC runs and {left_reward} reward stages: about "
-            f"{estimate:.0f} more hours at the same rates."
+            f"{estimate:.1f} more hours at the same rates."
         )
     return text + "\n"
 
