@@ -29,7 +29,7 @@ def test_sac_time_is_summed_the_random_policy_aside_and_what_is_left_costed_at_t
     assert text.startswith("The committed runs took 1.0 core-hours of SAC (2 runs, 30.0 min each on average) and "
                            "0.0 core-hours of reward learning (0 reward stages, 0.0 min each)")  # fmt: skip
     left = cost.GRID["rl"] - 3  # at 30 min each, two at a time
-    assert f"still needs {left} SAC runs and {cost.GRID['reward']} reward stages: about {left / 4:.0f} more" in text
+    assert f"still needs {left} SAC runs and {cost.GRID['reward']} reward stages: about {left / 4:.1f} more" in text
 
 
 def test_the_grid_counts_every_row_of_every_held_out_embodiment_and_the_mediumstick_rows(cost):
