@@ -13,7 +13,8 @@
 #   scripts/all_embodiments.sh row <m>   # method <m>'s MediumStick RL row alone, one core
 #   scripts/all_embodiments.sh stop      # stop every running phase; the cells in flight are removed
 #
-# Resumable: rerun it and finished cells are skipped, killed RL runs resume from their checkpoints.
+# Resumable: rerun it and finished cells are skipped (a phase with none left runs nothing), killed RL runs resume
+# from their checkpoints.
 # Every finished cell is committed on its own: its results, stress metrics or submission, the rebuilt
 # leaderboard and the docs built from them, so that every commit is one CI rebuilds byte for byte. The
 # cells run from a worktree of one fixed commit, so that work committed to this checkout while the grid
@@ -151,7 +152,7 @@ sac_cells() {  # lines "seed embodiment method" on stdin: those not committed, $
   while read -r seed emb method; do
     git -C "$MAIN" ls-files --error-unmatch "$MAIN/leaderboard/submissions/${method}__${emb}__quick/seed$seed/result.json" \
       >/dev/null 2>&1 || echo "$seed $emb $method"
-  done | xargs -P "$jobs" -L 1 bash -c 'sac_cell "$@"' _
+  done | xargs -r -P "$jobs" -L 1 bash -c 'sac_cell "$@"' _
 }
 export -f rewards_cell at_head refresh_docs readme_tables sac_cell file_sac_cell
 export PYTHON DOCS REUSE_REWARDS= DOCS_WT=${DOCS_WORKTREE:-$(dirname "$MAIN")/mqme-docs-worktree}
@@ -167,7 +168,7 @@ case "${1:-}" in
             >/dev/null 2>&1 || echo "$seed $emb $method"
         done
       done
-    done | xargs -P 2 -L 1 bash -c 'rewards_cell "$@"' _
+    done | xargs -r -P 2 -L 1 bash -c 'rewards_cell "$@"' _
     ;;
   rl)
     # Seed-major: seed 0 of every (method, embodiment), then seed 1, ...; each run committed as it lands.
@@ -192,7 +193,7 @@ case "${1:-}" in
     # the ablation's reward stages; robust: both at once.
     if [ "$1" != ablation ]; then
       {
-        for seed in 0 1 2 3 4; do echo "$seed mediumstick xrlhf_robust"; done | xargs -P 1 -L 1 bash -c 'rewards_cell "$@"' _
+        for seed in 0 1 2 3 4; do echo "$seed mediumstick xrlhf_robust"; done | xargs -r -P 1 -L 1 bash -c 'rewards_cell "$@"' _
         for seed in 0 1 2 3 4; do echo "$seed mediumstick xrlhf_robust"; done | REUSE_REWARDS=$MQME_GRID_ROOT sac_cells 1
       } &
     fi
