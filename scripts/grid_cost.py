@@ -81,10 +81,19 @@ def paragraph(leaderboard: Path) -> str:
     if left_rl or left_reward:
         estimate = (left_rl * _mean_minutes(rl) + left_reward * _mean_minutes(reward)) / 60 / 2
         text += (
-            f" The all-embodiment grid still needs {left_rl} SAC runs and {left_reward} reward stages: about "
-            f"{estimate:.1f} more hours at the same rates."
+            f" The all-embodiment grid still needs {_count(left_rl, 'SAC run')} and "
+            f"{_count(left_reward, 'reward stage')}: about {estimate:.1f} more hours at the same rates."
+        )
+    else:
+        text += (
+            f" The all-embodiment grid is complete: its {GRID['rl']} runs (the random policy's among them) and "
+            f"{GRID['reward']} reward stages are committed."
         )
     return text + "\n"
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
 
 
 def main() -> int:

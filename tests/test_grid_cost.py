@@ -32,6 +32,20 @@ def test_sac_time_is_summed_the_random_policy_aside_and_what_is_left_costed_at_t
     assert f"still needs {left} SAC runs and {cost.GRID['reward']} reward stages: about {left / 4:.1f} more" in text
 
 
+def test_a_grid_one_run_short_says_so_in_the_singular_and_a_full_one_says_it_is_complete(cost, tmp_path, monkeypatch):
+    monkeypatch.setattr(cost, "GRID", {"rl": 3, "reward": 0})
+    with (tmp_path / "scores.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, ["method", "config", "rl_wall_time_s"])
+        writer.writeheader()
+        writer.writerows([{"method": "gt_sac", "config": "quick", "rl_wall_time_s": 600}] * 2)
+    assert "still needs 1 SAC run and 0 reward stages: about 0.1 more hours" in cost.paragraph(tmp_path)
+    monkeypatch.setattr(cost, "GRID", {"rl": 2, "reward": 0})
+    text = cost.paragraph(tmp_path)
+    assert "still needs" not in text
+    assert text.endswith(" The all-embodiment grid is complete: its 2 runs (the random policy's among them) and "
+                         "0 reward stages are committed.\n")  # fmt: skip
+
+
 def test_the_grid_counts_every_row_of_every_held_out_embodiment_and_the_mediumstick_rows(cost):
     assert cost.GRID["rl"] == (10 * 4 + 3) * 5
     assert cost.GRID["reward"] == (12 * 4 * 5 - 2 * 4) + 5 * 5 + 13 * 5  # two nulls run once on mediumstick
